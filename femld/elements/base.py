@@ -1,0 +1,129 @@
+"""The element protocol: a batch of same-type elements, vectorised over elements and ensemble.
+
+An element type is one class holding *all* elements of that type in a model, so that every
+operation is a handful of numpy calls regardless of the element count.  Element matrices and
+vectors are returned in the **global frame** ordered node by node: ``node_dofs`` entries for node
+1, then for node 2.  Elements know nothing about integrators, supports or the reduced DOF space.
+"""
+
+from __future__ import annotations
+
+from abc import ABC, abstractmethod
+from typing import Any, ClassVar
+
+import numpy as np
+
+__all__ = ["ElementBatch", "gauss_legendre"]
+
+
+def gauss_legendre(n: int) -> tuple[np.ndarray, np.ndarray]:
+    """Gauss-Legendre points on [0, 1] and weights summing to 1 (exact to degree 2n-1)."""
+    x, w = np.polynomial.legendre.leggauss(n)
+    return 0.5 * (x + 1.0), 0.5 * w
+
+
+class ElementBatch(ABC):
+    """All elements of one type in a model.
+
+    Parameters
+    ----------
+    X1, X2 : ndarray, shape (n_el, dim)
+        Reference (undeformed) coordinates of each element's first and second node.
+    EI : ndarray, shape (n_el,)
+        Bending rigidity of each element.
+    EA : ndarray or None, shape (n_el,)
+        Stretching rigidity; None for an inextensible, small-deflection (linear) model.
+    options : dict
+        Element options from the scene's ``element_options``.
+
+    Notes
+    -----
+    Subclasses define ``name``, ``dimension``, ``node_dofs`` (DOFs per node in the global frame),
+    ``translation_dofs`` and ``rotation_dofs`` (positions of each kind inside a node block).
+    """
+
+    name: ClassVar[str]
+    dimension: ClassVar[int]
+    node_dofs: ClassVar[int]
+    translation_dofs: ClassVar[tuple[int, ...]]
+    rotation_dofs: ClassVar[tuple[int, ...]]
+    #: rotation DOFs (positions in the node block) that carry bending, used on the linear path
+    bending_rotation_dofs: ClassVar[tuple[int, ...]]
+    #: element_options keys this type accepts
+    option_names: ClassVar[tuple[str, ...]] = ()
+
+    def __init__(
+        self,
+        X1: np.ndarray,
+        X2: np.ndarray,
+        EI: np.ndarray,
+        EA: np.ndarray | None,
+        options: dict[str, Any] | None = None,
+    ):
+        self.X1 = np.asarray(X1, dtype=float)
+        self.X2 = np.asarray(X2, dtype=float)
+        self.n_el = self.X1.shape[0]
+        d = self.X2 - self.X1
+        self.length = np.linalg.norm(d, axis=1)
+        self.tangent = d / self.length[:, None]
+        self.EI = np.broadcast_to(np.asarray(EI, dtype=float), (self.n_el,)).copy()
+        self.EA = None if EA is None else np.broadcast_to(np.asarray(EA, float), (self.n_el,)).copy()
+        options = dict(options or {})
+        unknown = set(options) - set(self.option_names)
+        if unknown:
+            raise ValueError(
+                f"element_options: {sorted(unknown)} not understood by element {self.name!r}; "
+                f"it accepts {list(self.option_names)}"
+            )
+        self.options = options
+
+    @property
+    def nonlinear(self) -> bool:
+        """True when the elements carry stretching with the von Karman strain."""
+        return self.EA is not None
+
+    # -- geometry ------------------------------------------------------------------------------
+    @abstractmethod
+    def transverse_directions(self) -> np.ndarray:
+        """Unit transverse directions, shape (n_el, dim - 1, dim)."""
+
+    # -- constant matrices (global frame) --------------------------------------------------------
+    @abstractmethod
+    def bending_stiffness(self) -> np.ndarray:
+        """Linear bending stiffness, shape (n_el, 2 node_dofs, 2 node_dofs)."""
+
+    @abstractmethod
+    def axial_stiffness(self) -> np.ndarray:
+        """Linear axial stiffness ``EA/dx``, same shape (zero when ``EA`` is None)."""
+
+    @abstractmethod
+    def friction(self, xi: float, xi_axial: float) -> np.ndarray:
+        """Consistent friction matrix ``int xi N^T N dx`` (transverse) plus axial part."""
+
+    @abstractmethod
+    def distributed_load(self, q: np.ndarray) -> np.ndarray:
+        """Consistent nodal loads of a uniform force per length ``q`` (n_el, dim) [global]."""
+
+    @abstractmethod
+    def uniform_transverse_unit_loads(self) -> np.ndarray:
+        """Nodal loads of a unit uniform load along each local transverse direction.
+
+        Shape (n_el, dim - 1, 2 node_dofs); used for the paper's element noise (Eq. 8).
+        """
+
+    # -- nonlinear (finite deflection) ----------------------------------------------------------
+    @abstractmethod
+    def energy(self, xe: np.ndarray) -> np.ndarray:
+        """Elastic energy of each element for global element DOFs ``xe`` (..., n_el, 2 nd)."""
+
+    @abstractmethod
+    def internal_force(self, xe: np.ndarray) -> np.ndarray:
+        """Gradient of :meth:`energy` with respect to ``xe``, same shape as ``xe``."""
+
+    @abstractmethod
+    def tangent_stiffness(self, xe: np.ndarray) -> np.ndarray:
+        """Hessian of :meth:`energy`, shape (..., n_el, 2 nd, 2 nd)."""
+
+    @abstractmethod
+    def axial_strain(self, xe: np.ndarray) -> np.ndarray:
+        """Element-averaged axial (membrane) strain, shape (..., n_el)."""

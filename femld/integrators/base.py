@@ -1,0 +1,109 @@
+"""Integrator protocol and the state it advances.
+
+An integrator is a small class around a step ``step(state) -> state`` built for one compiled
+model and one time step.  The state carries the reduced DOFs with a leading ensemble axis, the
+time, the step count and its own ``numpy.random.Generator``; nothing else is hidden anywhere.
+"""
+
+from __future__ import annotations
+
+from abc import ABC, abstractmethod
+from dataclasses import dataclass
+from typing import Any, ClassVar
+
+import numpy as np
+
+from ..model import ModelError
+
+__all__ = ["State", "Integrator", "StabilityError"]
+
+
+class StabilityError(ModelError):
+    """The requested time step is above the integrator's stability limit."""
+
+
+@dataclass
+class State:
+    """Simulation state.
+
+    Attributes
+    ----------
+    q : ndarray (B, n_red)
+        Free DOFs of each ensemble member.
+    t : float
+        Simulated time.
+    step : int
+        Steps taken since ``t = 0``.
+    rng : numpy.random.Generator
+        The random stream; never touched on a model without a bath.
+    """
+
+    q: np.ndarray
+    t: float
+    step: int
+    rng: np.random.Generator
+
+    @classmethod
+    def initial(cls, model, ensemble: int, seed: int, q0: np.ndarray | None = None) -> State:
+        q = np.zeros((ensemble, model.n_red)) if q0 is None else np.array(q0, float, ndmin=2)
+        if q.shape != (ensemble, model.n_red):
+            q = np.broadcast_to(q, (ensemble, model.n_red)).copy()
+        rng = np.random.Generator(np.random.PCG64(np.random.SeedSequence(seed)))
+        return cls(q=q, t=0.0, step=0, rng=rng)
+
+
+class Integrator(ABC):
+    """Base class: subclasses set ``name`` and implement :meth:`step`.
+
+    Parameters
+    ----------
+    model : Model
+        Compiled model.
+    dt : float
+        Time step.
+    **options
+        Scheme-specific options from the scene's integrator spec.
+    """
+
+    name: ClassVar[str]
+    option_names: ClassVar[tuple[str, ...]] = ()
+
+    def __init__(self, model, dt: float, **options: Any):
+        unknown = set(options) - set(self.option_names)
+        if unknown:
+            raise ModelError(
+                f"integrator: option(s) {sorted(unknown)} not understood by {self.name!r}; "
+                f"it accepts {list(self.option_names) or 'no options'}"
+            )
+        if not (dt > 0 and np.isfinite(dt)):
+            raise ModelError(f"integrator.dt = {dt}; give a positive finite time step")
+        self.model = model
+        self.dt = float(dt)
+        self.options = options
+
+    @classmethod
+    def from_spec(cls, model, spec) -> Integrator:
+        return cls(model, spec.dt, **spec.options)
+
+    def stability_limit(self) -> float | None:
+        """Largest stable ``dt`` (None if unconditionally stable)."""
+        return None
+
+    @abstractmethod
+    def step(self, state: State) -> State:
+        """Advance ``state`` by one step of ``dt``."""
+
+    def advance(self, state: State, n: int) -> State:
+        """Take ``n`` steps (subclasses may fuse them)."""
+        for _ in range(n):
+            state = self.step(state)
+        return state
+
+    def describe(self) -> list[str]:
+        lim = self.stability_limit()
+        lines = [f"integrator: {self.name}, dt = {self.dt:.6g}"]
+        if lim is not None:
+            lines.append(f"stability limit: dt < {lim:.6g} (dt / limit = {self.dt / lim:.3g})")
+        else:
+            lines.append("stability limit: none (unconditionally stable)")
+        return lines

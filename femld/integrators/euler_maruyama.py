@@ -1,0 +1,147 @@
+r"""``euler-maruyama``: the paper's explicit FEM-LD step (Eqs. 9-11).
+
+Linear path (no ``EA``): the semi-discrete equation (10) is ``C q' = -K q + f + F``, with ``F``
+the random nodal load of the bath (:mod:`femld.noise`), advanced by the explicit step (11)
+
+.. math:: q^{j+1} = q^j + \Delta t\, C^{-1}\big(-K q^j + f + S z^j/\sqrt{\Delta t}\big),
+          \qquad z^j \sim N(0, I).
+
+Order: weak order 1 in ``dt`` (the stationary variance of a mode with rate ``lambda`` is
+biased by ``1/(1 - lambda dt / 2)``, which :func:`femld.theory.linear.em_stationary_covariance`
+gives exactly); strong order 1 for this additive noise.
+
+Stability: the step is stable only for ``dt < 2 / lambda_max(C^-1 K)``; the limit shrinks like
+``dx^4``.  The constructor refuses a larger ``dt`` with a message giving the limit.
+
+Cost: ``C`` is factorised once.  Up to :attr:`DENSE_MAX` free DOFs the step matrices
+``M = I - dt C^-1 K`` and the noise map are formed densely and whole blocks of random numbers are
+drawn and mapped at once; above it the step uses the sparse factorisation.  Random numbers are
+drawn only when the model has a bath, loads are added only when the scene has some.
+"""
+
+from __future__ import annotations
+
+from typing import ClassVar
+
+import numpy as np
+import scipy.linalg as sla
+import scipy.sparse.linalg as spla
+
+from .. import registry
+from ..model import ModelError
+from ..noise import noise_generator
+from .base import Integrator, StabilityError, State
+
+__all__ = ["EulerMaruyama", "explicit_stability_limit"]
+
+
+def explicit_stability_limit(K, C) -> float:
+    """``2 / lambda_max`` of the pencil ``K v = lambda C v`` (sparse or dense SPD matrices)."""
+    n = K.shape[0]
+    if n <= 1500:
+        lam = sla.eigh(
+            K.toarray() if hasattr(K, "toarray") else K,
+            C.toarray() if hasattr(C, "toarray") else C,
+            eigvals_only=True,
+            subset_by_index=[n - 1, n - 1],
+        )[0]
+    else:
+        lam = spla.eigsh(K, k=1, M=C, which="LA", tol=1e-8, return_eigenvectors=False)[0]
+    return 2.0 / lam
+
+
+@registry.integrators.register("euler-maruyama")
+class EulerMaruyama(Integrator):
+    """Explicit Euler-Maruyama FEM-LD step (see module docstring)."""
+
+    name: ClassVar[str] = "euler-maruyama"
+    DENSE_MAX: ClassVar[int] = 400
+    #: random numbers and noise loads are mapped in blocks of at most this many floats
+    BLOCK_FLOATS: ClassVar[int] = 2_000_000
+
+    def __init__(self, model, dt: float, **options):
+        super().__init__(model, dt, **options)
+        if not model.linear:
+            raise ModelError(
+                "integrator euler-maruyama: this model is extensible (material.EA given); the "
+                "fast-axial scheme for it is not available in this version of femld"
+            )
+        self._limit = explicit_stability_limit(model.K, model.C)
+        if self.dt >= self._limit:
+            raise StabilityError(
+                f"integrator.dt = {self.dt:.6g} is above the explicit stability limit "
+                f"2/lambda_max(C^-1 K) = {self._limit:.6g} of this model; use dt < "
+                f"{self._limit:.6g} (e.g. {0.5 * self._limit:.3g}) or a finer time step"
+            )
+        self.noisy = model.bath is not None
+        self.loaded = model.has_loads
+        n = model.n_red
+        self.dense = n <= self.DENSE_MAX
+        if self.dense:
+            C = model.C.toarray()
+            Ci = sla.cho_solve(sla.cho_factor(C), np.eye(n))
+            self._MT = (np.eye(n) - self.dt * Ci @ model.K.toarray()).T.copy()
+            self._b = self.dt * Ci @ model.f if self.loaded else None
+            if self.noisy:
+                if model.bath.noise == "consistent":
+                    # D D^T = dt C^-1 (2 kT C) C^-1 = 2 kT dt C^-1: draw n normals, not 6 n_el
+                    D = np.sqrt(2 * model.bath.kT * self.dt) * np.linalg.cholesky(
+                        0.5 * (Ci + Ci.T)
+                    )
+                else:
+                    D = np.sqrt(self.dt) * Ci @ noise_generator(model).toarray()
+                self._DT = D.T.copy()
+        else:
+            self._lu = spla.splu(model.C.tocsc())
+            self._K = model.K.tocsr()
+            if self.noisy:
+                self._S = noise_generator(model)
+                self._sqdt = 1.0 / np.sqrt(self.dt)
+        self.n_random = self._n_random()
+
+    def _n_random(self) -> int:
+        if not self.noisy:
+            return 0
+        return self._DT.shape[0] if self.dense else self._S.shape[1]
+
+    def stability_limit(self) -> float:
+        return self._limit
+
+    def step(self, state: State) -> State:
+        return self.advance(state, 1)
+
+    def advance(self, state: State, n: int) -> State:
+        q, rng = state.q, state.rng
+        B = q.shape[0]
+        done = 0
+        m = self.n_random
+        block = max(1, self.BLOCK_FLOATS // max(1, B * max(m, q.shape[1])))
+        while done < n:
+            k = min(block, n - done)
+            if self.dense:
+                noise = None
+                if self.noisy:
+                    noise = rng.standard_normal((k, B, m)) @ self._DT
+                    if self._b is not None:
+                        noise += self._b
+                elif self._b is not None:
+                    noise = np.broadcast_to(self._b, (k, B, q.shape[1]))
+                MT = self._MT
+                if noise is None:
+                    for _ in range(k):
+                        q = q @ MT
+                else:
+                    for i in range(k):
+                        q = q @ MT + noise[i]
+            else:
+                f = self.model.f if self.loaded else None
+                for _ in range(k):
+                    rhs = -(self._K @ q.T)
+                    if f is not None:
+                        rhs += f[:, None]
+                    if self.noisy:
+                        z = rng.standard_normal((B, m))
+                        rhs += self._sqdt * (self._S @ z.T)
+                    q = q + self.dt * self._lu.solve(rhs).T
+            done += k
+        return State(q=q, t=(state.step + n) * self.dt, step=state.step + n, rng=rng)

@@ -1,0 +1,496 @@
+"""Compiled model: DOF map, element batch, constraints by elimination, active physics terms.
+
+``Model.from_spec(scene.model)`` (or ``scene.compile()``) turns a declarative scene into arrays:
+
+* nodes and their reference coordinates, one element batch of the scene's element type;
+* the **full** DOF vector ``x`` (``node_dofs`` per node, global frame) and the **reduced**
+  vector ``q`` of free DOFs, related by ``x = P q + x0``.  Supports and prescribed displacements
+  are imposed by elimination (columns of ``P`` removed, values in ``x0``), never by penalty
+  numbers.  On the linear path (no ``EA``) the axial direction of each node is eliminated too:
+  the filament is inextensible and only transverse deflection and rotation remain, as in
+  Eqs. 2-11;
+* the constant reduced matrices ``K`` (reference stiffness), ``C`` (consistent friction), the
+  load vector ``f`` and the list of active physics terms.
+
+The model is immutable: integrators read it, nobody writes it.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from functools import cached_property
+
+import numpy as np
+import scipy.linalg as sla
+import scipy.sparse as sp
+
+from . import registry
+from .scene import ModelSpec, SceneError
+
+__all__ = ["Model", "ModelError", "FilamentMesh"]
+
+
+class ModelError(SceneError):
+    """The scene is well formed but describes a model that cannot be simulated."""
+
+
+@dataclass(frozen=True)
+class FilamentMesh:
+    """Nodes and elements of one filament inside the model."""
+
+    id: str
+    nodes: np.ndarray  # global node indices along the filament, (n_el + 1,)
+    elements: np.ndarray  # global element indices, (n_el,)
+    arclength: np.ndarray  # reference arc length of each node, (n_el + 1,)
+    straight: bool
+
+    @property
+    def length(self) -> float:
+        return float(self.arclength[-1])
+
+    @property
+    def mid_index(self) -> int:
+        """Local index of the node nearest the middle of the filament (by arc length)."""
+        return int(np.argmin(np.abs(self.arclength - 0.5 * self.length)))
+
+
+@dataclass(frozen=True, eq=False)
+class Model:
+    """A compiled scene.  Build with :meth:`from_spec`; all arrays are read-only by convention.
+
+    Attributes
+    ----------
+    spec : ModelSpec
+    elements : ElementBatch
+    X : ndarray (n_nodes, dim)
+        Reference node coordinates.
+    P : scipy.sparse.csr_matrix (n_full, n_red)
+        Map from free DOFs to the full DOF vector, ``x = P q + x0``.
+    x0 : ndarray (n_full,)
+        Prescribed part of the displacement.
+    K, C : scipy.sparse.csc_matrix (n_red, n_red)
+        Reference stiffness (tangent at the undeformed state) and consistent friction matrix.
+    f : ndarray (n_red,)
+        External loads in reduced coordinates (zeros when the scene has none).
+    """
+
+    spec: ModelSpec
+    elements: object
+    X: np.ndarray
+    filaments: tuple[FilamentMesh, ...]
+    element_nodes: np.ndarray
+    dofmap: np.ndarray
+    P: sp.csr_matrix
+    x0: np.ndarray
+    K_full: sp.csr_matrix
+    C_full: sp.csr_matrix
+    f_full: np.ndarray
+    terms: tuple[str, ...]
+    dof_owner: tuple[tuple[int, int], ...] = field(repr=False)
+
+    # -- construction ----------------------------------------------------------------------------
+    @classmethod
+    def from_spec(cls, spec: ModelSpec) -> Model:
+        ecls = registry.elements.get(spec.element)
+        if ecls.dimension != spec.dimension:
+            raise ModelError(
+                f"model.element {spec.element!r} is a {ecls.dimension}D element but "
+                f"model.dimension is {spec.dimension}; pick a {spec.dimension}D element "
+                f"(known: {', '.join(registry.elements.names())})"
+            )
+        has_ea = [f.material.EA is not None for f in spec.filaments]
+        if any(has_ea) and not all(has_ea):
+            raise ModelError(
+                "model.filaments: some filaments give material.EA and some do not; a model is "
+                "either extensible (all give EA) or linear and inextensible (none does)"
+            )
+        linear = not any(has_ea)
+        nd = ecls.node_dofs
+        dim = spec.dimension
+
+        coords: list[np.ndarray] = []
+        meshes: list[FilamentMesh] = []
+        conn: list[np.ndarray] = []
+        EI: list[np.ndarray] = []
+        EA: list[np.ndarray] = []
+        n_nodes = 0
+        n_el = 0
+        owner: list[tuple[int, int]] = []
+        for fi, fil in enumerate(spec.filaments):
+            pts = np.asarray(fil.points, float)
+            seg = np.linalg.norm(np.diff(pts, axis=0), axis=1)
+            counts = _allocate(fil.n_elements, seg)
+            xs = [pts[:1]]
+            for i, c in enumerate(counts):
+                s = np.linspace(0.0, 1.0, c + 1)[1:, None]
+                xs.append(pts[i] + s * (pts[i + 1] - pts[i]))
+            Xf = np.concatenate(xs)
+            tang = np.diff(Xf, axis=0)
+            tang /= np.linalg.norm(tang, axis=1)[:, None]
+            straight = bool(np.all(np.abs(1.0 - tang @ tang[0]) < 1e-9))
+            if linear and not straight:
+                raise ModelError(
+                    f"model.filaments[{fi}] ({fil.id!r}) is kinked, but without material.EA the "
+                    "model is inextensible and small-deflection, which needs straight "
+                    "filaments; give material.EA or straighten the polyline"
+                )
+            k = len(Xf)
+            nodes = np.arange(n_nodes, n_nodes + k)
+            arclen = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(Xf, axis=0), axis=1))])
+            meshes.append(
+                FilamentMesh(fil.id, nodes, np.arange(n_el, n_el + k - 1), arclen, straight)
+            )
+            coords.append(Xf)
+            conn.append(np.stack([nodes[:-1], nodes[1:]], axis=1))
+            EI.append(np.full(k - 1, fil.material.EI))
+            EA.append(np.full(k - 1, fil.material.EA or 0.0))
+            owner += [(fi, j) for j in range(k)]
+            n_nodes += k
+            n_el += k - 1
+        X = np.concatenate(coords)
+        element_nodes = np.concatenate(conn)
+        try:
+            elements = ecls(
+                X[element_nodes[:, 0]],
+                X[element_nodes[:, 1]],
+                np.concatenate(EI),
+                None if linear else np.concatenate(EA),
+                spec.element_options,
+            )
+        except ValueError as e:
+            raise ModelError(str(e)) from None
+        dofmap = (element_nodes[:, :, None] * nd + np.arange(nd)).reshape(n_el, 2 * nd)
+        n_full = n_nodes * nd
+
+        # Node bases: which directions of each node block are free.
+        trans = list(ecls.translation_dofs)
+        rots = list(ecls.bending_rotation_dofs if linear else ecls.rotation_dofs)
+        normals = elements.transverse_directions()  # (n_el, dim-1, dim)
+        node_trans: list[list[np.ndarray]] = [[] for _ in range(n_nodes)]
+        node_rot: list[list[int]] = [list(rots) for _ in range(n_nodes)]
+        for m in meshes:
+            for j, node in enumerate(m.nodes):
+                if linear:
+                    e = m.elements[min(j, len(m.elements) - 1)]
+                    node_trans[node] = [normals[e, a] for a in range(dim - 1)]
+                else:
+                    node_trans[node] = list(np.eye(dim))
+        x0 = np.zeros(n_full)
+        fixed_t = np.zeros(n_nodes, bool)
+        fixed_r = np.zeros(n_nodes, bool)
+        by_id = {m.id: m for m in meshes}
+        for si, s in enumerate(spec.supports):
+            m = by_id[s.filament]
+            node = int(m.nodes[_node_index(s.at, m)])
+            if fixed_t[node] and s.type == "prescribed":
+                raise ModelError(
+                    f"model.supports[{si}]: node {s.at} of {s.filament!r} already has a fixed "
+                    "displacement; give one support per node"
+                )
+            fixed_t[node] = True
+            if s.type == "clamp":
+                fixed_r[node] = True
+            if s.type == "prescribed":
+                d = np.asarray(s.displacement, float)
+                if linear:
+                    t = elements.tangent[m.elements[min(_node_index(s.at, m), len(m.elements) - 1)]]
+                    if abs(d @ t) > 1e-12 * max(1.0, np.linalg.norm(d)):
+                        raise ModelError(
+                            f"model.supports[{si}]: prescribed displacement {s.displacement} has "
+                            "an axial component, but the filament is inextensible (no "
+                            "material.EA); give material.EA or a purely transverse displacement"
+                        )
+                x0[node * nd + np.array(trans)] = d
+                if s.rotation is not None:
+                    if len(rots) != 1:
+                        raise ModelError(
+                            f"model.supports[{si}]: a scalar rotation is defined for 2D nodes only"
+                        )
+                    fixed_r[node] = True
+                    x0[node * nd + rots[0]] = s.rotation
+        rows, cols, vals = [], [], []
+        n_red = 0
+        for node in range(n_nodes):
+            if not fixed_t[node]:
+                for v in node_trans[node]:
+                    for a, comp in zip(trans, v, strict=True):
+                        if comp != 0.0:
+                            rows.append(node * nd + a)
+                            cols.append(n_red)
+                            vals.append(comp)
+                    n_red += 1
+            if not fixed_r[node]:
+                for r in node_rot[node]:
+                    rows.append(node * nd + r)
+                    cols.append(n_red)
+                    vals.append(1.0)
+                    n_red += 1
+        P = sp.csr_matrix((vals, (rows, cols)), shape=(n_full, n_red))
+        if n_red == 0:
+            raise ModelError("model.supports fix every DOF: nothing is left to simulate")
+
+        # Constant matrices.
+        bath = spec.bath
+        xi = bath.xi if bath else spec.drag
+        xi_ax = bath.xi_axial if bath else 0.0
+        Ke = elements.bending_stiffness() + elements.axial_stiffness()
+        Ce = elements.friction(xi, xi_ax)
+        K_full = _assemble(Ke, dofmap, n_full)
+        C_full = _assemble(Ce, dofmap, n_full)
+        f_full = np.zeros(n_full)
+        for ld in spec.loads:
+            m = by_id[ld.filament]
+            if ld.type == "distributed":
+                fe = elements.distributed_load(np.asarray(ld.q, float))[m.elements]
+                np.add.at(f_full, dofmap[m.elements].ravel(), fe.ravel())
+            else:
+                node = int(m.nodes[_node_index(ld.at, m)])
+                f_full[node * nd + np.array(trans)] += np.asarray(ld.force, float)
+                if ld.moment is not None:
+                    f_full[node * nd + rots[0]] += ld.moment
+
+        terms = ["bending"]
+        if not linear:
+            terms.append("stretching (von Karman strain)")
+        if bath is not None:
+            terms.append(f"thermal noise ({bath.noise})")
+            if not linear and xi_ax > 0:
+                terms.append("axial drag")
+            elif not linear:
+                terms.append("fast axial equilibrium (xi_axial = 0)")
+        if spec.loads:
+            terms.append("external loads")
+        if np.any(x0 != 0.0):
+            terms.append("prescribed displacements")
+        model = cls(
+            spec=spec,
+            elements=elements,
+            X=X,
+            filaments=tuple(meshes),
+            element_nodes=element_nodes,
+            dofmap=dofmap,
+            P=P,
+            x0=x0,
+            K_full=K_full,
+            C_full=C_full,
+            f_full=f_full,
+            terms=tuple(terms),
+            dof_owner=tuple(owner),
+        )
+        model.check_constrained()
+        return model
+
+    # -- derived quantities ---------------------------------------------------------------------
+    @property
+    def dimension(self) -> int:
+        return self.spec.dimension
+
+    @property
+    def node_dofs(self) -> int:
+        return self.elements.node_dofs
+
+    @property
+    def n_full(self) -> int:
+        return self.P.shape[0]
+
+    @property
+    def n_red(self) -> int:
+        return self.P.shape[1]
+
+    @property
+    def n_elements(self) -> int:
+        return self.elements.n_el
+
+    @property
+    def linear(self) -> bool:
+        """True on the linear small-deflection path (no EA anywhere)."""
+        return not self.elements.nonlinear
+
+    @property
+    def bath(self):
+        return self.spec.bath
+
+    @property
+    def has_loads(self) -> bool:
+        return bool(self.spec.loads) or bool(np.any(self.x0))
+
+    @cached_property
+    def K(self) -> sp.csc_matrix:
+        return (self.P.T @ self.K_full @ self.P).tocsc()
+
+    @cached_property
+    def C(self) -> sp.csc_matrix:
+        return (self.P.T @ self.C_full @ self.P).tocsc()
+
+    @cached_property
+    def f(self) -> np.ndarray:
+        """Reduced external load; on the linear path it includes ``-P^T K x0``."""
+        f = self.P.T @ self.f_full
+        if self.linear and np.any(self.x0):
+            f = f - self.P.T @ (self.K_full @ self.x0)
+        return np.asarray(f)
+
+    @cached_property
+    def element_gather(self) -> sp.csr_matrix:
+        """Sparse map from ``q`` to the stacked element DOFs ``x[dofmap]`` (n_el*2nd, n_red)."""
+        return self.P[self.dofmap.ravel()].tocsr()
+
+    def full(self, q: np.ndarray) -> np.ndarray:
+        """Full displacement ``x = P q + x0`` for ``q`` of shape (..., n_red)."""
+        return (self.P @ np.asarray(q).reshape(-1, self.n_red).T).T.reshape(
+            q.shape[:-1] + (self.n_full,)
+        ) + self.x0
+
+    def element_dofs(self, x: np.ndarray) -> np.ndarray:
+        """Element DOF array (..., n_el, 2 nd) gathered from full displacements ``x``."""
+        return x[..., self.dofmap]
+
+    def describe_dof(self, i: int, reduced: bool = True) -> str:
+        """Human name of a DOF: filament, node index and component."""
+        if reduced:
+            col = self.P[:, i].tocoo()
+            if col.nnz == 0:
+                return f"reduced DOF {i}"
+            full = int(col.row[np.argmax(np.abs(col.data))])
+        else:
+            full = i
+        node, comp = divmod(full, self.node_dofs)
+        fi, j = self.dof_owner[node]
+        names = ("ux", "uy", "theta") if self.dimension == 2 else (
+            "ux", "uy", "uz", "theta_x", "theta_y", "theta_z"
+        )
+        return f"filament {self.filaments[fi].id!r} node {j} ({names[comp]})"
+
+    # -- checks -----------------------------------------------------------------------------------
+    def _rigid_basis(self, m: FilamentMesh) -> tuple[np.ndarray, np.ndarray]:
+        """Full-DOF rigid motions of one filament: translations, then rotations about its centroid."""
+        nd, dim = self.node_dofs, self.dimension
+        Xf = self.X[m.nodes]
+        c = Xf.mean(axis=0)
+        cols = []
+        for a in range(dim):
+            v = np.zeros(self.n_full)
+            v[m.nodes * nd + a] = 1.0
+            cols.append(v)
+        rdofs = self.elements.rotation_dofs
+        for k in [2] if dim == 2 else [0, 1, 2]:
+            omega = np.zeros(3)
+            omega[k] = 1.0
+            r = np.zeros((len(m.nodes), 3))
+            r[:, :dim] = Xf - c
+            disp = np.cross(omega, r)[:, :dim]
+            v = np.zeros(self.n_full)
+            for a in range(dim):
+                v[m.nodes * nd + a] = disp[:, a]
+            v[m.nodes * nd + (rdofs[0] if dim == 2 else rdofs[k])] = 1.0
+            cols.append(v)
+        return np.stack(cols, axis=1), c
+
+    def _name_rigid_modes(self, Z: np.ndarray) -> list[str]:
+        """Name the rigid motions of each filament that lie in the span of ``Z`` (full DOFs)."""
+        Qz, _ = np.linalg.qr(Z)
+        names = []
+        dim = self.dimension
+        for m in self.filaments:
+            R, c = self._rigid_basis(m)
+            Qr, Rr = np.linalg.qr(R)
+            U, sv, _ = np.linalg.svd(Qr.T @ Qz, full_matrices=False)
+            common = U[:, sv > 1 - 1e-6]
+            if common.shape[1] == 0:
+                continue
+            Cb = np.linalg.solve(Rr, common)  # coefficients on translations / rotations
+            # canonical basis: pure translations first, then rotations with the translation
+            # part orthogonal to them (so the pivot point is well defined)
+            N1 = sla.null_space(Cb[dim:, :], rcond=1e-8)
+            T = Cb @ N1
+            N2 = sla.null_space(N1.T) if N1.shape[1] else np.eye(Cb.shape[1])
+            Rm = Cb @ N2
+            if T.shape[1]:
+                Qt, _ = np.linalg.qr(T[:dim])
+                Rm[:dim] -= Qt @ (Qt.T @ Rm[:dim])
+            for t in T.T:
+                d = t[:dim] / np.linalg.norm(t[:dim])
+                d = d * np.sign(d[np.argmax(np.abs(d))])
+                names.append(f"filament {m.id!r}: translation along {_fmt(d)}")
+            for coef in Rm.T:
+                t, w = coef[:dim], coef[dim:]
+                if dim == 2:
+                    p = c + np.array([-t[1], t[0]]) / w[0]
+                    names.append(f"filament {m.id!r}: rotation about point {_fmt(p)}")
+                else:
+                    ax = w / np.linalg.norm(w)
+                    names.append(f"filament {m.id!r}: rotation about axis {_fmt(ax)}")
+        return names
+
+    def check_constrained(self) -> None:
+        """Raise :class:`ModelError` naming the free rigid-body modes if ``K`` is singular."""
+        K = self.K
+        n = self.n_red
+        if n <= 3000:
+            Kd = K.toarray()
+            scale = max(np.abs(Kd).max(), 1e-300)
+            w, V = sla.eigh(Kd)
+            null = V[:, w < 1e-10 * scale]
+        else:
+            try:
+                import scipy.sparse.linalg as spla
+
+                spla.splu(K)
+                return
+            except RuntimeError:
+                raise ModelError(
+                    "the stiffness matrix is singular: the supports leave rigid-body modes "
+                    "free; add supports"
+                ) from None
+        if null.shape[1] == 0:
+            return
+        named = self._name_rigid_modes(self.P @ null)
+        what = "; ".join(named) if named else "zero-energy mechanism modes"
+        raise ModelError(
+            f"the model is under-constrained: {null.shape[1]} free rigid-body mode(s) "
+            f"({what}). Add supports (hinge or clamp) that fix them."
+        )
+
+    def summary_lines(self) -> list[str]:
+        """What the model simulates, as printed by ``femld validate``."""
+        return [
+            f"element: {self.spec.element} ({self.n_elements} elements, "
+            f"{len(self.filaments)} filament(s), dimension {self.dimension})",
+            f"DOFs: {self.n_full} full, {self.n_red} free after supports"
+            + (" (axial directions eliminated: inextensible linear path)" if self.linear else ""),
+            f"path: {'linear small-deflection' if self.linear else 'nonlinear (von Karman)'}",
+            "active physics terms: " + ", ".join(self.terms),
+        ]
+
+
+def _fmt(v) -> str:
+    return "(" + ", ".join(f"{x:.4g}" for x in np.where(np.abs(v) < 1e-12, 0.0, v)) + ")"
+
+
+def _allocate(n: int, seg: np.ndarray) -> list[int]:
+    """Split ``n`` elements over segments in proportion to length, at least one each."""
+    k = len(seg)
+    base = np.ones(k, int)
+    rest = n - k
+    share = seg / seg.sum() * rest
+    add = np.floor(share).astype(int)
+    left = rest - add.sum()
+    order = np.argsort(-(share - add), kind="stable")
+    add[order[:left]] += 1
+    return list(base + add)
+
+
+def _node_index(at, mesh: FilamentMesh) -> int:
+    if at == "start":
+        return 0
+    if at == "end":
+        return len(mesh.nodes) - 1
+    return int(at)
+
+
+def _assemble(Ke: np.ndarray, dofmap: np.ndarray, n: int) -> sp.csr_matrix:
+    """Sum element matrices (n_el, k, k) into a sparse (n, n) matrix with precomputed indices."""
+    k = dofmap.shape[1]
+    rows = np.repeat(dofmap, k, axis=1).ravel()
+    cols = np.tile(dofmap, (1, k)).ravel()
+    return sp.csr_matrix((Ke.ravel(), (rows, cols)), shape=(n, n))

@@ -1,0 +1,156 @@
+"""Observables: functions of the full displacement of every ensemble member.
+
+Each observable maps ``x`` of shape (B, n_full) to one value per member, shape (B,).  Averages
+over time and ensemble, and their standard errors, are the simulation's business.
+
+Built-ins (scene names):
+
+``midpoint_w2``
+    squared transverse deflection of the node nearest the middle of the filament, measured from
+    the undeformed centreline along the local normal; in 3D the mean over both normals.
+``midpoint_deflection``
+    signed transverse deflection of that node (first normal in 3D).
+``end_to_end``
+    distance between the filament's end nodes in the deformed configuration.
+``energy``
+    elastic energy (bending, plus stretching when EA is given) of the filament or the model.
+``axial_force``
+    axial force averaged along the filament (element-length weighted), positive in compression,
+    ``F = -EA eps`` (needs ``material.EA``).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass
+
+import numpy as np
+
+from . import registry
+from .model import ModelError
+
+__all__ = ["Observable", "midpoint_selectors", "compile_observables", "evaluate"]
+
+
+@dataclass(frozen=True)
+class Observable:
+    """A registered observable: ``fn(model, x, filament_index_or_None) -> (B,)``."""
+
+    name: str
+    fn: Callable
+    needs_ea: bool = False
+    doc: str = ""
+
+
+def _reg(name: str, needs_ea: bool = False):
+    def deco(fn):
+        registry.observables.register(name)(Observable(name, fn, needs_ea, fn.__doc__ or ""))
+        return fn
+
+    return deco
+
+
+def _fil(model, fi):
+    return model.filaments[0 if fi is None else fi]
+
+
+def _node_normals(model, fi) -> list[np.ndarray]:
+    m = _fil(model, fi)
+    j = m.mid_index
+    normals = model.elements.transverse_directions()
+    es = [m.elements[k] for k in (j - 1, j) if 0 <= k < len(m.elements)]
+    out = []
+    for a in range(normals.shape[1]):
+        v = normals[es, a].sum(axis=0)
+        out.append(v / np.linalg.norm(v))
+    return out
+
+
+def midpoint_selectors(model, fi=None) -> list[np.ndarray]:
+    """Full-length vectors ``a`` with ``w = a . x`` for each transverse direction at midpoint."""
+    m = _fil(model, fi)
+    node = m.nodes[m.mid_index]
+    nd = model.node_dofs
+    trans = np.array(model.elements.translation_dofs)
+    out = []
+    for nrm in _node_normals(model, fi):
+        a = np.zeros(model.n_full)
+        a[node * nd + trans] = nrm
+        out.append(a)
+    return out
+
+
+@_reg("midpoint_w2")
+def _midpoint_w2(model, x, fi):
+    """Mean square transverse deflection of the midpoint node (per transverse direction)."""
+    A = np.stack(midpoint_selectors(model, fi), axis=1)
+    return np.mean((x @ A) ** 2, axis=-1)
+
+
+@_reg("midpoint_deflection")
+def _midpoint_deflection(model, x, fi):
+    """Signed transverse deflection of the midpoint node."""
+    return x @ midpoint_selectors(model, fi)[0]
+
+
+@_reg("end_to_end")
+def _end_to_end(model, x, fi):
+    """End-to-end distance of the deformed filament."""
+    m = _fil(model, fi)
+    nd = model.node_dofs
+    trans = np.array(model.elements.translation_dofs)
+    a, b = m.nodes[0], m.nodes[-1]
+    ra = model.X[a] + x[..., a * nd + trans]
+    rb = model.X[b] + x[..., b * nd + trans]
+    return np.linalg.norm(rb - ra, axis=-1)
+
+
+def _elements_of(model, fi):
+    return slice(None) if fi is None else model.filaments[fi].elements
+
+
+@_reg("energy")
+def _energy(model, x, fi):
+    """Elastic energy of the filament (or of the whole model when no filament is named)."""
+    return model.elements.energy(model.element_dofs(x))[..., _elements_of(model, fi)].sum(-1)
+
+
+@_reg("axial_force", needs_ea=True)
+def _axial_force(model, x, fi):
+    """Length-weighted mean axial force, positive in compression."""
+    sel = _elements_of(model, fi)
+    el = model.elements
+    eps = el.axial_strain(model.element_dofs(x))[..., sel]
+    w = el.length[sel] * el.EA[sel]
+    return -(eps @ w) / el.length[sel].sum()
+
+
+@dataclass(frozen=True)
+class BoundObservable:
+    key: str
+    obs: Observable
+    filament_index: int | None
+
+    def __call__(self, model, x):
+        return self.obs.fn(model, x, self.filament_index)
+
+
+def compile_observables(model, specs) -> list[BoundObservable]:
+    """Resolve scene observable specs against a model (checks EA needs and filament names)."""
+    ids = [m.id for m in model.filaments]
+    out = []
+    for s in specs:
+        obs = registry.observables.get(s.name)
+        if obs.needs_ea and model.linear:
+            raise ModelError(
+                f"observe: {s.name} needs an extensible model; give material.EA to the "
+                "filaments or drop the observable"
+            )
+        fi = None if s.filament is None else ids.index(s.filament)
+        out.append(BoundObservable(s.key, obs, fi))
+    return out
+
+
+def evaluate(model, bound: list[BoundObservable], x: np.ndarray) -> dict[str, np.ndarray]:
+    """Evaluate bound observables on full displacements ``x`` (B, n_full)."""
+    return {b.key: np.asarray(b(model, x), float) for b in bound}

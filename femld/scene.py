@@ -1,0 +1,405 @@
+"""Declarative scenes: the YAML/JSON contract of femld (pydantic v2, frozen).
+
+A :class:`Scene` holds a ``model`` (filaments, supports, loads, thermal bath), an ``integrator``
+spec, a ``run`` spec and the list of observables to ``observe``.  Every model is immutable;
+changing a scene means building a new one (``scene.model_copy(update=...)``) and compiling again.
+
+Units are whatever consistent set the user picks; the examples use reduced units with
+``kT = 1``, ``xi = 1`` and ``L = 1`` so that ``EI`` is ``EI / (kT L)`` and time is in units of
+``xi L^4 / (kT L)``.  Physical presets live in :mod:`femld.materials`.
+
+Validation happens here: a bad scene fails at construction with a message naming the field and
+the fix.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from pathlib import Path
+from typing import Annotated, Any, Literal
+
+import yaml
+from pydantic import (
+    BaseModel,
+    ConfigDict,
+    Field,
+    NonNegativeFloat,
+    PositiveFloat,
+    PositiveInt,
+    field_validator,
+    model_validator,
+)
+
+from . import registry
+
+__all__ = [
+    "Material",
+    "Filament",
+    "Hinge",
+    "Clamp",
+    "Prescribed",
+    "Support",
+    "DistributedLoad",
+    "PointLoad",
+    "Load",
+    "ThermalBath",
+    "ModelSpec",
+    "IntegratorSpec",
+    "RunSpec",
+    "ObservableSpec",
+    "Scene",
+    "SceneError",
+]
+
+
+class SceneError(ValueError):
+    """A scene that is valid field by field but cannot be simulated (names the cause and fix)."""
+
+
+class _Frozen(BaseModel):
+    model_config = ConfigDict(frozen=True, extra="forbid")
+
+
+NodeRef = Literal["start", "end"] | Annotated[int, Field(ge=0)]
+
+
+class Material(_Frozen):
+    """Elastic constants of a filament.
+
+    Attributes
+    ----------
+    EI : float
+        Bending rigidity [energy x length]; ``EI = kT * L_p`` with ``L_p`` the persistence length.
+    EA : float, optional
+        Stretching rigidity [force].  Absent: the filament is inextensible and small-deflection
+        (the linear path of Eqs. 2-11).  Present: extensible with the von Karman strain (Eq. 12).
+    """
+
+    EI: PositiveFloat
+    EA: PositiveFloat | None = None
+
+
+class Filament(_Frozen):
+    """One filament: an undeformed centreline polyline meshed with ``n_elements`` beams.
+
+    Elements are distributed over the polyline's segments in proportion to their lengths (at
+    least one each); every polyline vertex is a node.
+    """
+
+    id: str = Field(min_length=1)
+    points: list[list[float]]
+    n_elements: PositiveInt
+    material: Material
+
+    @field_validator("points")
+    @classmethod
+    def _check_points(cls, pts: list[list[float]]) -> list[list[float]]:
+        if len(pts) < 2:
+            raise ValueError(
+                "a filament needs at least two points (start and end of its centreline); "
+                "give e.g. points: [[0, 0], [1, 0]]"
+            )
+        dim = len(pts[0])
+        if dim not in (2, 3) or any(len(p) != dim for p in pts):
+            raise ValueError("every point needs the same number of coordinates, 2 or 3")
+        if not all(math.isfinite(c) for p in pts for c in p):
+            raise ValueError("point coordinates must be finite numbers")
+        for i in range(len(pts) - 1):
+            seg = math.dist(pts[i], pts[i + 1])
+            if seg <= 1e-12 * max(1.0, max(abs(c) for c in pts[i])):
+                raise ValueError(
+                    f"segment {i} (points {i} and {i + 1}) has zero length; "
+                    "remove the repeated point"
+                )
+        return pts
+
+    @model_validator(mode="after")
+    def _enough_elements(self) -> Filament:
+        if self.n_elements < len(self.points) - 1:
+            raise ValueError(
+                f"n_elements = {self.n_elements} is fewer than the {len(self.points) - 1} "
+                "polyline segments; give at least one element per segment"
+            )
+        return self
+
+    @property
+    def dimension(self) -> int:
+        return len(self.points[0])
+
+
+class _NodeSupport(_Frozen):
+    filament: str
+    at: NodeRef
+
+
+class Hinge(_NodeSupport):
+    """Displacement of the node fixed to zero; rotation free."""
+
+    type: Literal["hinge"]
+
+
+class Clamp(_NodeSupport):
+    """Displacement and rotation of the node fixed to zero."""
+
+    type: Literal["clamp"]
+
+
+class Prescribed(_NodeSupport):
+    """Node displacement fixed to ``displacement`` (global frame); rotation free unless given."""
+
+    type: Literal["prescribed"]
+    displacement: list[float]
+    rotation: float | None = None
+
+
+Support = Annotated[Hinge | Clamp | Prescribed, Field(discriminator="type")]
+
+
+class DistributedLoad(_Frozen):
+    """Constant force per unit length ``q`` (global frame) on every element of a filament."""
+
+    type: Literal["distributed"]
+    filament: str
+    q: list[float]
+
+
+class PointLoad(_Frozen):
+    """Force (global frame) and optional moment on one node."""
+
+    type: Literal["point"]
+    filament: str
+    at: NodeRef
+    force: list[float]
+    moment: float | None = None
+
+
+Load = Annotated[DistributedLoad | PointLoad, Field(discriminator="type")]
+
+
+class ThermalBath(_Frozen):
+    """Thermal reservoir: temperature and drag.
+
+    Attributes
+    ----------
+    kT : float
+        Thermal energy k_B T [energy].
+    xi : float
+        Transverse drag per unit length [force x time / length^2] (``~4 pi mu``).
+    xi_axial : float
+        Axial drag per unit length; 0 means axial motion is fast (the paper's scheme).
+    noise : {"element", "consistent"}
+        ``element``: the paper's element-uniform random load, variance ``2 xi kT / (dx dt)``
+        (Eq. 8).  ``consistent``: Gaussian nodal loads of covariance ``2 kT C / dt`` with C the
+        assembled friction matrix, which satisfies fluctuation-dissipation exactly for the
+        discrete model.
+    """
+
+    kT: PositiveFloat
+    xi: PositiveFloat
+    xi_axial: NonNegativeFloat = 0.0
+    noise: Literal["element", "consistent"] = "element"
+
+
+class ModelSpec(_Frozen):
+    """The physical system: filaments, supports, loads and (optionally) a thermal bath.
+
+    Without ``bath`` the model is at zero temperature: no noise term at all, and the drag
+    defaults to ``drag`` (used for relaxation dynamics).
+    """
+
+    dimension: Literal[2, 3] = 2
+    element: str = "beam2d"
+    bath: ThermalBath | None = None
+    drag: PositiveFloat = Field(
+        1.0, description="transverse drag per unit length when no bath is given"
+    )
+    filaments: list[Filament] = Field(min_length=1)
+    supports: list[Support] = Field(default_factory=list)
+    loads: list[Load] = Field(default_factory=list)
+    element_options: dict[str, Any] = Field(default_factory=dict)
+
+    @field_validator("element")
+    @classmethod
+    def _known_element(cls, name: str) -> str:
+        registry.elements.get(name)  # raises with the list of known names
+        return name
+
+    @model_validator(mode="after")
+    def _cross_check(self) -> ModelSpec:
+        ids = [f.id for f in self.filaments]
+        dup = {i for i in ids if ids.count(i) > 1}
+        if dup:
+            raise ValueError(f"filament ids must be unique; repeated: {sorted(dup)}")
+        for f in self.filaments:
+            if f.dimension != self.dimension:
+                raise ValueError(
+                    f"filament {f.id!r} has {f.dimension}D points but the model is "
+                    f"dimension: {self.dimension}; give {self.dimension} coordinates per point "
+                    "or change dimension"
+                )
+        by_id = {f.id: f for f in self.filaments}
+        nodes = {f.id: f.n_elements + 1 for f in self.filaments}
+        items = [("supports", s) for s in self.supports] + [("loads", s) for s in self.loads]
+        for where, item in items:
+            if item.filament not in by_id:
+                raise ValueError(
+                    f"{where}: {item.type} names unknown filament {item.filament!r}; "
+                    f"known filaments: {ids}"
+                )
+            at = getattr(item, "at", None)
+            if isinstance(at, int) and at >= nodes[item.filament]:
+                raise ValueError(
+                    f"{where}: {item.type} on filament {item.filament!r} at node {at}, but it "
+                    f"has nodes 0..{nodes[item.filament] - 1}; use start, end or an index in range"
+                )
+            for key in ("displacement", "q", "force"):
+                vec = getattr(item, key, None)
+                if vec is not None and len(vec) != self.dimension:
+                    raise ValueError(
+                        f"{where}: {item.type}.{key} has {len(vec)} components; a "
+                        f"{self.dimension}D model needs {self.dimension}"
+                    )
+        return self
+
+
+class IntegratorSpec(BaseModel):
+    """Integrator name, time step and scheme-specific options (``theta`` and so on).
+
+    Options other than ``type`` and ``dt`` are passed to the integrator class, which validates
+    them when the simulation is built.
+    """
+
+    model_config = ConfigDict(frozen=True, extra="allow")
+
+    type: str = "euler-maruyama"
+    dt: PositiveFloat
+
+    @field_validator("type")
+    @classmethod
+    def _known_integrator(cls, name: str) -> str:
+        registry.integrators.get(name)
+        return name
+
+    @property
+    def options(self) -> dict[str, Any]:
+        return dict(self.model_extra or {})
+
+
+class RunSpec(_Frozen):
+    """How long to run, what to sample and how many independent ensemble members.
+
+    Attributes
+    ----------
+    t_end : float
+        Simulated time at the end of the run.
+    burn_in : float
+        Samples before this time are not used for averages.
+    sample_every : int
+        Observables are evaluated every this many steps.
+    ensemble : int
+        Number of independent trajectories run side by side (the leading state axis).
+    seed : int
+        Seed of the random stream (``numpy.random.SeedSequence``).
+    """
+
+    t_end: PositiveFloat
+    burn_in: NonNegativeFloat = 0.0
+    sample_every: PositiveInt = 1
+    ensemble: PositiveInt = 1
+    seed: Annotated[int, Field(ge=0)] = 0
+
+    @model_validator(mode="after")
+    def _burn_in_before_end(self) -> RunSpec:
+        if self.burn_in >= self.t_end:
+            raise ValueError(
+                f"burn_in = {self.burn_in} must be smaller than t_end = {self.t_end}, "
+                "otherwise nothing is averaged"
+            )
+        return self
+
+
+class ObservableSpec(_Frozen):
+    """An observable by registry name, optionally restricted to one filament."""
+
+    name: str
+    filament: str | None = None
+
+    @field_validator("name")
+    @classmethod
+    def _known(cls, name: str) -> str:
+        registry.observables.get(name)
+        return name
+
+    @property
+    def key(self) -> str:
+        """Key in ``summary.json``: ``name`` or ``name[filament]``."""
+        return self.name if self.filament is None else f"{self.name}[{self.filament}]"
+
+
+class Scene(_Frozen):
+    """A complete simulation request: model, integrator, run and observables."""
+
+    model: ModelSpec
+    integrator: IntegratorSpec | None = None
+    run: RunSpec | None = None
+    observe: list[ObservableSpec] = Field(default_factory=lambda: [])
+
+    @field_validator("observe", mode="before")
+    @classmethod
+    def _names_to_specs(cls, v: Any) -> Any:
+        if isinstance(v, list):
+            return [{"name": o} if isinstance(o, str) else o for o in v]
+        return v
+
+    @model_validator(mode="after")
+    def _observed_filaments_exist(self) -> Scene:
+        ids = {f.id for f in self.model.filaments}
+        for o in self.observe:
+            if o.filament is not None and o.filament not in ids:
+                raise ValueError(
+                    f"observe: {o.name} names unknown filament {o.filament!r}; "
+                    f"known filaments: {sorted(ids)}"
+                )
+        return self
+
+    # -- I/O -----------------------------------------------------------------------------------
+    @classmethod
+    def from_yaml(cls, source: str | Path) -> Scene:
+        """Read a scene from a YAML (or JSON) file path or from YAML text."""
+        text = _read_text(source)
+        data = yaml.safe_load(text)
+        if not isinstance(data, dict):
+            raise SceneError("a scene file must be a mapping with at least a 'model' key")
+        return cls.model_validate(data)
+
+    def to_dict(self) -> dict[str, Any]:
+        """Plain-data form (what YAML/JSON hold); observables without a filament as strings."""
+        d = self.model_dump(mode="json", exclude_none=True)
+        d["observe"] = [o["name"] if set(o) == {"name"} else o for o in d["observe"]]
+        return d
+
+    def to_yaml(self) -> str:
+        """YAML text that :meth:`from_yaml` reads back to an equal scene."""
+        return yaml.safe_dump(self.to_dict(), sort_keys=False)
+
+    def to_json(self) -> str:
+        return json.dumps(self.to_dict())
+
+    def compile(self):
+        """Build the immutable :class:`femld.model.Model` of this scene's ``model``."""
+        from .model import Model  # scene is the lowest layer; compile reaches up lazily
+
+        return Model.from_spec(self.model)
+
+
+def _read_text(source: str | Path) -> str:
+    if isinstance(source, Path):
+        return source.read_text()
+    if "\n" not in source and len(source) < 4096:
+        p = Path(source)
+        if p.suffix in (".yaml", ".yml", ".json") or p.exists():
+            if not p.exists():
+                raise SceneError(f"scene file {source!r} does not exist")
+            return p.read_text()
+    return source

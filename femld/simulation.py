@@ -1,0 +1,221 @@
+"""The simulation loop: ensembles, sampling, statistics and the summary.
+
+``Simulation(model, integrator, run, observe)`` advances an ensemble of ``run.ensemble``
+independent trajectories (one state array with a leading ensemble axis) to ``run.t_end``,
+evaluates the observables every ``run.sample_every`` steps, and reduces them to means with
+honest standard errors:
+
+* ensemble of ``B >= 2``: each member's time average over the samples after ``burn_in`` is one
+  independent estimate; ``sem = std(member averages, ddof=1) / sqrt(B)``;
+* single trajectory: batch means over 10 consecutive time blocks (valid when a block is longer
+  than the correlation time; the summary says which method was used).
+
+A run whose state goes non-finite stops with :class:`NonFiniteError` naming the step, time and
+DOF; the samples recorded until then stay available on the exception (``err.result``).
+"""
+
+from __future__ import annotations
+
+import sys
+import time
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from . import __version__
+from .integrators.base import Integrator, State
+from .observables import compile_observables, evaluate
+from .scene import ObservableSpec, RunSpec
+
+__all__ = ["Simulation", "Result", "NonFiniteError", "summarize"]
+
+
+class NonFiniteError(FloatingPointError):
+    """The state became NaN or infinite; ``result`` holds what was recorded before."""
+
+    def __init__(self, message: str, result: Result):
+        super().__init__(message)
+        self.result = result
+
+
+@dataclass
+class Result:
+    """Samples and summary of a run.
+
+    Attributes
+    ----------
+    times : ndarray (n_samples,)
+    steps : ndarray (n_samples,)
+    samples : dict of ndarray (n_samples, B)
+        Per-member observable values at each sample.
+    state : State
+        Final state.
+    summary : dict
+        What ``summary.json`` holds.
+    """
+
+    times: np.ndarray
+    steps: np.ndarray
+    samples: dict[str, np.ndarray]
+    state: State
+    summary: dict[str, Any] = field(default_factory=dict)
+
+    def averaged(self, key: str) -> np.ndarray:
+        """Ensemble mean of an observable at each sample time."""
+        return self.samples[key].mean(axis=1)
+
+
+def _sem_batches(x: np.ndarray, n_batches: int = 10) -> float | None:
+    n = len(x) // n_batches
+    if n < 1:
+        return None
+    means = x[: n * n_batches].reshape(n_batches, n).mean(axis=1)
+    return float(means.std(ddof=1) / np.sqrt(n_batches))
+
+
+def summarize(times, samples, burn_in: float) -> dict[str, dict[str, Any]]:
+    """Mean and standard error of each observable over samples with ``t >= burn_in``."""
+    use = np.asarray(times) >= burn_in
+    out = {}
+    for key, s in samples.items():
+        s = np.asarray(s)[use]
+        if s.shape[0] == 0:
+            out[key] = {"mean": None, "sem": None, "n_samples": 0, "sem_method": None}
+            continue
+        B = s.shape[1]
+        member = s.mean(axis=0)
+        if B >= 2:
+            sem = float(member.std(ddof=1) / np.sqrt(B))
+            method = "ensemble members' time averages"
+        else:
+            sem = _sem_batches(s[:, 0])
+            method = "batch means (10 time blocks)"
+        out[key] = {
+            "mean": float(member.mean()),
+            "sem": sem,
+            "n_samples": int(s.shape[0]),
+            "sem_method": method,
+        }
+    return out
+
+
+class _Progress:
+    def __init__(self, total: int, enabled: bool):
+        self.total = max(total, 1)
+        self.enabled = enabled and sys.stderr.isatty()
+        self.t0 = time.perf_counter()
+        self._last = 0.0
+
+    def update(self, done: int) -> None:
+        if not self.enabled:
+            return
+        now = time.perf_counter()
+        if now - self._last < 0.2 and done < self.total:
+            return
+        self._last = now
+        frac = done / self.total
+        el = now - self.t0
+        eta = el / frac - el if frac > 0 else float("nan")
+        bar = "#" * int(30 * frac)
+        sys.stderr.write(f"\r[{bar:<30}] {100 * frac:5.1f}%  {done}/{self.total} steps  ETA {eta:6.1f}s")
+        if done >= self.total:
+            sys.stderr.write("\n")
+        sys.stderr.flush()
+
+
+class Simulation:
+    """Drive an integrator over a run spec and collect observables.
+
+    Parameters
+    ----------
+    model : Model
+    integrator : Integrator
+    run : RunSpec
+    observe : list of ObservableSpec or str
+    progress : bool
+        Show a progress bar on stderr (only when stderr is a terminal).
+    """
+
+    #: state finiteness is checked at least every this many steps
+    CHECK_EVERY = 1000
+
+    def __init__(self, model, integrator: Integrator, run: RunSpec, observe=(), progress=False):
+        self.model = model
+        self.integrator = integrator
+        self.run_spec = run
+        specs = [ObservableSpec(name=o) if isinstance(o, str) else o for o in observe]
+        self.observables = compile_observables(model, specs)
+        self.progress = progress
+        self.n_steps = max(1, int(round(run.t_end / integrator.dt)))
+
+    def initial_state(self, q0=None) -> State:
+        return State.initial(self.model, self.run_spec.ensemble, self.run_spec.seed, q0)
+
+    def run(self, state: State | None = None) -> Result:
+        """Run to ``t_end`` from ``state`` (default: undeformed, ``t = 0``)."""
+        model, integ, spec = self.model, self.integrator, self.run_spec
+        state = self.initial_state() if state is None else state
+        every = spec.sample_every
+        times, steps = [], []
+        samples: dict[str, list[np.ndarray]] = {b.key: [] for b in self.observables}
+        bar = _Progress(self.n_steps, self.progress)
+        t0 = time.perf_counter()
+
+        def record(st: State) -> None:
+            x = model.full(st.q)
+            for k, v in evaluate(model, self.observables, x).items():
+                samples[k].append(v)
+            times.append(st.t)
+            steps.append(st.step)
+
+        def result(st: State) -> Result:
+            r = Result(
+                times=np.asarray(times),
+                steps=np.asarray(steps, dtype=np.int64),
+                samples={k: np.asarray(v).reshape(len(times), -1) for k, v in samples.items()},
+                state=st,
+            )
+            r.summary = self._summary(r, time.perf_counter() - t0)
+            return r
+
+        if state.step % every == 0:
+            record(state)
+        while state.step < self.n_steps:
+            nxt_sample = (state.step // every + 1) * every
+            target = min(nxt_sample, self.n_steps, state.step + self.CHECK_EVERY)
+            new = integ.advance(state, target - state.step)
+            if not np.all(np.isfinite(new.q)):
+                bad = np.argwhere(~np.isfinite(new.q))[0]
+                raise NonFiniteError(
+                    f"the state became non-finite between step {state.step} (t = {state.t:.6g})"
+                    f" and step {new.step} (t = {new.t:.6g}), ensemble member {bad[0]}, "
+                    f"{model.describe_dof(int(bad[1]))}; {len(times)} samples recorded before "
+                    "that are kept",
+                    result(state),
+                )
+            state = new
+            if state.step % every == 0:
+                record(state)
+            bar.update(state.step)
+        return result(state)
+
+    def _summary(self, r: Result, wall: float) -> dict[str, Any]:
+        model, spec = self.model, self.run_spec
+        return {
+            "observables": summarize(r.times, r.samples, spec.burn_in),
+            "steps": int(r.state.step),
+            "wall_s": wall,
+            "t_end": float(r.state.t),
+            "dt": self.integrator.dt,
+            "ensemble": spec.ensemble,
+            "seed": spec.seed,
+            "burn_in": spec.burn_in,
+            "sample_every": spec.sample_every,
+            "integrator": self.integrator.name,
+            "element": model.spec.element,
+            "n_elements": model.n_elements,
+            "n_dofs": model.n_red,
+            "active_terms": list(model.terms),
+            "femld_version": __version__,
+        }

@@ -1,0 +1,54 @@
+"""Scene builders shared by the tests."""
+
+from __future__ import annotations
+
+
+def filament_scene(
+    n=10,
+    EI=100.0,
+    bcs=("hinge", "hinge"),
+    noise="element",
+    bath=True,
+    loads=(),
+    dt=None,
+    t_end=1e-4,
+    burn_in=0.0,
+    ensemble=1,
+    seed=1,
+    sample_every=10,
+    observe=("midpoint_w2",),
+    points=((0.0, 0.0), (1.0, 0.0)),
+    EA=None,
+    xi_axial=0.0,
+    integrator="euler-maruyama",
+):
+    """Scene dictionary of one filament with supports at both ends (None = free end)."""
+    sup = []
+    for at, t in zip(("start", "end"), bcs, strict=True):
+        if t is not None:
+            sup.append({"type": t, "filament": "f1", "at": at})
+    mat = {"EI": EI} if EA is None else {"EI": EI, "EA": EA}
+    d = {
+        "model": {
+            "dimension": len(points[0]),
+            "element": "beam2d" if len(points[0]) == 2 else "beam3d",
+            "filaments": [
+                {"id": "f1", "points": [list(p) for p in points], "n_elements": n, "material": mat}
+            ],
+            "supports": sup,
+            "loads": list(loads),
+        },
+        "observe": list(observe),
+    }
+    if bath:
+        d["model"]["bath"] = {"kT": 1.0, "xi": 1.0, "xi_axial": xi_axial, "noise": noise}
+    if dt is not None:
+        d["integrator"] = {"type": integrator, "dt": dt}
+        d["run"] = {
+            "t_end": t_end,
+            "burn_in": burn_in,
+            "sample_every": sample_every,
+            "ensemble": ensemble,
+            "seed": seed,
+        }
+    return d
