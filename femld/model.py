@@ -162,19 +162,24 @@ class Model:
         dofmap = (element_nodes[:, :, None] * nd + np.arange(nd)).reshape(n_el, 2 * nd)
         n_full = n_nodes * nd
 
-        # Node bases: which directions of each node block are free.
+        # Node bases: which directions of each node block are free.  Translations: the
+        # transverse directions on the linear path, all of them otherwise.  Rotations: the span
+        # of the adjacent elements' bending rotations (torsion is not modelled, so a rotation
+        # no element resists is eliminated rather than left as a zero-drag, zero-energy mode).
         trans = list(ecls.translation_dofs)
-        rots = list(ecls.bending_rotation_dofs if linear else ecls.rotation_dofs)
+        rots = list(ecls.rotation_dofs)
         normals = elements.transverse_directions()  # (n_el, dim-1, dim)
+        brot = elements.bending_rotation_directions()  # (n_el, k, n_rot)
         node_trans: list[list[np.ndarray]] = [[] for _ in range(n_nodes)]
-        node_rot: list[list[int]] = [list(rots) for _ in range(n_nodes)]
+        node_rot: list[list[np.ndarray]] = [[] for _ in range(n_nodes)]
         for m in meshes:
             for j, node in enumerate(m.nodes):
+                adj = [m.elements[k] for k in (j - 1, j) if 0 <= k < len(m.elements)]
                 if linear:
-                    e = m.elements[min(j, len(m.elements) - 1)]
-                    node_trans[node] = [normals[e, a] for a in range(dim - 1)]
+                    node_trans[node] = [normals[adj[-1], a] for a in range(dim - 1)]
                 else:
                     node_trans[node] = list(np.eye(dim))
+                node_rot[node] = _span(np.concatenate([brot[e] for e in adj]))
         x0 = np.zeros(n_full)
         fixed_t = np.zeros(n_nodes, bool)
         fixed_r = np.zeros(n_nodes, bool)
@@ -202,7 +207,7 @@ class Model:
                         )
                 x0[node * nd + np.array(trans)] = d
                 if s.rotation is not None:
-                    if len(rots) != 1:
+                    if dim != 2:
                         raise ModelError(
                             f"model.supports[{si}]: a scalar rotation is defined for 2D nodes only"
                         )
@@ -220,10 +225,12 @@ class Model:
                             vals.append(comp)
                     n_red += 1
             if not fixed_r[node]:
-                for r in node_rot[node]:
-                    rows.append(node * nd + r)
-                    cols.append(n_red)
-                    vals.append(1.0)
+                for v in node_rot[node]:
+                    for a, comp in zip(rots, v, strict=True):
+                        if comp != 0.0:
+                            rows.append(node * nd + a)
+                            cols.append(n_red)
+                            vals.append(comp)
                     n_red += 1
         P = sp.csr_matrix((vals, (rows, cols)), shape=(n_full, n_red))
         if n_red == 0:
@@ -356,51 +363,73 @@ class Model:
             full = i
         node, comp = divmod(full, self.node_dofs)
         fi, j = self.dof_owner[node]
-        names = ("ux", "uy", "theta") if self.dimension == 2 else (
-            "ux", "uy", "uz", "theta_x", "theta_y", "theta_z"
+        names = (
+            ("ux", "uy", "theta")
+            if self.dimension == 2
+            else ("ux", "uy", "uz", "theta_x", "theta_y", "theta_z")
         )
         return f"filament {self.filaments[fi].id!r} node {j} ({names[comp]})"
 
     # -- checks -----------------------------------------------------------------------------------
-    def _rigid_basis(self, m: FilamentMesh) -> tuple[np.ndarray, np.ndarray]:
-        """Full-DOF rigid motions of one filament: translations, then rotations about its centroid."""
+    def components(self) -> list[np.ndarray]:
+        """Node index arrays of the connected parts of the model (shared nodes connect)."""
+        import scipy.sparse.csgraph as csg
+
+        n = len(self.X)
+        e = self.element_nodes
+        g = sp.coo_matrix((np.ones(len(e)), (e[:, 0], e[:, 1])), shape=(n, n))
+        k, labels = csg.connected_components(g, directed=False)
+        return [np.flatnonzero(labels == i) for i in range(k)]
+
+    def _rigid_basis(self, nodes: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Full-DOF rigid motions of a node set: translations, then rotations about its centroid."""
         nd, dim = self.node_dofs, self.dimension
-        Xf = self.X[m.nodes]
+        Xf = self.X[nodes]
         c = Xf.mean(axis=0)
         cols = []
         for a in range(dim):
             v = np.zeros(self.n_full)
-            v[m.nodes * nd + a] = 1.0
+            v[nodes * nd + a] = 1.0
             cols.append(v)
         rdofs = self.elements.rotation_dofs
         for k in [2] if dim == 2 else [0, 1, 2]:
             omega = np.zeros(3)
             omega[k] = 1.0
-            r = np.zeros((len(m.nodes), 3))
+            r = np.zeros((len(nodes), 3))
             r[:, :dim] = Xf - c
             disp = np.cross(omega, r)[:, :dim]
             v = np.zeros(self.n_full)
             for a in range(dim):
-                v[m.nodes * nd + a] = disp[:, a]
-            v[m.nodes * nd + (rdofs[0] if dim == 2 else rdofs[k])] = 1.0
+                v[nodes * nd + a] = disp[:, a]
+            v[nodes * nd + (rdofs[0] if dim == 2 else rdofs[k])] = 1.0
             cols.append(v)
         return np.stack(cols, axis=1), c
 
-    def _name_rigid_modes(self, Z: np.ndarray) -> list[str]:
-        """Name the rigid motions of each filament that lie in the span of ``Z`` (full DOFs)."""
-        Qz, _ = np.linalg.qr(Z)
-        names = []
+    def free_rigid_modes(self) -> list[str]:
+        """Names of the rigid-body motions that the supports leave free (empty when none).
+
+        A rigid motion ``R c`` of a connected part is free when it lies in the span of the free
+        DOFs (``(I - P P^T) R c = 0``; the columns of ``P`` are orthonormal) and costs no energy
+        (``K P^T R c = 0``).
+        """
         dim = self.dimension
-        for m in self.filaments:
-            R, c = self._rigid_basis(m)
-            Qr, Rr = np.linalg.qr(R)
-            U, sv, _ = np.linalg.svd(Qr.T @ Qz, full_matrices=False)
-            common = U[:, sv > 1 - 1e-6]
-            if common.shape[1] == 0:
+        K = self.K
+        kscale = max(abs(K).max(), 1e-300)
+        names = []
+        for nodes in self.components():
+            R, c = self._rigid_basis(nodes)
+            Rr = self.P.T @ R
+            outside = R - self.P @ Rr
+            A = np.vstack([outside, (K @ Rr) / kscale])
+            Cb = sla.null_space(A, rcond=1e-8)
+            if Cb.shape[1] == 0:
                 continue
-            Cb = np.linalg.solve(Rr, common)  # coefficients on translations / rotations
-            # canonical basis: pure translations first, then rotations with the translation
-            # part orthogonal to them (so the pivot point is well defined)
+            owner = sorted({self.filaments[self.dof_owner[n][0]].id for n in nodes})
+            who = ("filament " if len(owner) == 1 else "filaments ") + ", ".join(
+                repr(o) for o in owner
+            )
+            # canonical basis: pure translations first, then rotations whose translation part
+            # is orthogonal to them (so the pivot point is well defined)
             N1 = sla.null_space(Cb[dim:, :], rcond=1e-8)
             T = Cb @ N1
             N2 = sla.null_space(N1.T) if N1.shape[1] else np.eye(Cb.shape[1])
@@ -411,45 +440,34 @@ class Model:
             for t in T.T:
                 d = t[:dim] / np.linalg.norm(t[:dim])
                 d = d * np.sign(d[np.argmax(np.abs(d))])
-                names.append(f"filament {m.id!r}: translation along {_fmt(d)}")
+                names.append(f"{who}: translation along {_fmt(d)}")
             for coef in Rm.T:
                 t, w = coef[:dim], coef[dim:]
                 if dim == 2:
                     p = c + np.array([-t[1], t[0]]) / w[0]
-                    names.append(f"filament {m.id!r}: rotation about point {_fmt(p)}")
+                    names.append(f"{who}: rotation about point {_fmt(p)}")
                 else:
                     ax = w / np.linalg.norm(w)
-                    names.append(f"filament {m.id!r}: rotation about axis {_fmt(ax)}")
+                    names.append(f"{who}: rotation about axis {_fmt(ax)}")
         return names
 
     def check_constrained(self) -> None:
-        """Raise :class:`ModelError` naming the free rigid-body modes if ``K`` is singular."""
-        K = self.K
-        n = self.n_red
-        if n <= 3000:
-            Kd = K.toarray()
-            scale = max(np.abs(Kd).max(), 1e-300)
-            w, V = sla.eigh(Kd)
-            null = V[:, w < 1e-10 * scale]
-        else:
-            try:
-                import scipy.sparse.linalg as spla
+        """Raise :class:`ModelError` if the supports leave rigid-body modes or mechanisms free."""
+        named = self.free_rigid_modes()
+        if named:
+            raise ModelError(
+                f"the model is under-constrained: {len(named)} free rigid-body mode(s) "
+                f"({'; '.join(named)}). Add supports (hinge or clamp) that fix them."
+            )
+        import scipy.sparse.linalg as spla
 
-                spla.splu(K)
-                return
-            except RuntimeError:
-                raise ModelError(
-                    "the stiffness matrix is singular: the supports leave rigid-body modes "
-                    "free; add supports"
-                ) from None
-        if null.shape[1] == 0:
-            return
-        named = self._name_rigid_modes(self.P @ null)
-        what = "; ".join(named) if named else "zero-energy mechanism modes"
-        raise ModelError(
-            f"the model is under-constrained: {null.shape[1]} free rigid-body mode(s) "
-            f"({what}). Add supports (hinge or clamp) that fix them."
-        )
+        try:
+            spla.splu(self.K.tocsc())
+        except RuntimeError:
+            raise ModelError(
+                "the stiffness matrix is singular although no rigid-body motion is free: the "
+                "model has a zero-energy mechanism; add supports or crosslinks"
+            ) from None
 
     def summary_lines(self) -> list[str]:
         """What the model simulates, as printed by ``femld validate``."""
@@ -461,6 +479,17 @@ class Model:
             f"path: {'linear small-deflection' if self.linear else 'nonlinear (von Karman)'}",
             "active physics terms: " + ", ".join(self.terms),
         ]
+
+
+def _span(vectors: np.ndarray, tol: float = 1e-9) -> list[np.ndarray]:
+    """Orthonormal basis of the rows of ``vectors``; coordinate axes when the span is full."""
+    _, sv, Vt = np.linalg.svd(vectors)
+    rank = int(np.sum(sv > tol * sv[0]))
+    if rank == vectors.shape[1]:
+        return list(np.eye(rank))
+    if rank == 1:
+        return [vectors[0] / np.linalg.norm(vectors[0])]
+    return list(Vt[:rank])
 
 
 def _fmt(v) -> str:

@@ -91,8 +91,8 @@ class Registry:
         return name in self._entries
 
 
-elements = Registry("element type", "femld.elements", ("femld.elements.beam2d",))
-integrators = Registry(
-    "integrator", "femld.integrators", ("femld.integrators.euler_maruyama",)
+elements = Registry(
+    "element type", "femld.elements", ("femld.elements.beam2d", "femld.elements.beam3d")
 )
+integrators = Registry("integrator", "femld.integrators", ("femld.integrators.euler_maruyama",))
 observables = Registry("observable", "femld.observables", ("femld.observables",))

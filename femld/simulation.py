@@ -118,7 +118,9 @@ class _Progress:
         el = now - self.t0
         eta = el / frac - el if frac > 0 else float("nan")
         bar = "#" * int(30 * frac)
-        sys.stderr.write(f"\r[{bar:<30}] {100 * frac:5.1f}%  {done}/{self.total} steps  ETA {eta:6.1f}s")
+        sys.stderr.write(
+            f"\r[{bar:<30}] {100 * frac:5.1f}%  {done}/{self.total} steps  ETA {eta:6.1f}s"
+        )
         if done >= self.total:
             sys.stderr.write("\n")
         sys.stderr.flush()

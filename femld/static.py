@@ -57,9 +57,10 @@ def solve_static(model, q0=None, tol: float = 1e-10, max_iter: int = 50) -> Stat
         alpha = 1.0
         while alpha > 1e-6:
             qn = q + alpha * dq
-            if total_energy(model, qn) <= E0 + 1e-12 * abs(E0) or np.linalg.norm(
-                f - internal_force(model, qn)
-            ) < rn:
+            if (
+                total_energy(model, qn) <= E0 + 1e-12 * abs(E0)
+                or np.linalg.norm(f - internal_force(model, qn)) < rn
+            ):
                 break
             alpha *= 0.5
         q = qn
@@ -68,6 +69,5 @@ def solve_static(model, q0=None, tol: float = 1e-10, max_iter: int = 50) -> Stat
     if rn <= tol * scale * 1e3:
         return StaticResult(q, max_iter, rn)
     raise ConvergenceError(
-        f"Newton did not converge in {max_iter} iterations (residual {rn:.3g}, "
-        f"scale {scale:.3g})"
+        f"Newton did not converge in {max_iter} iterations (residual {rn:.3g}, scale {scale:.3g})"
     )

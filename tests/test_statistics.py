@@ -28,7 +28,9 @@ def run(d):
 
 def check(obs, exact, max_rel_sem):
     m, s = obs["mean"], obs["sem"]
-    assert s / exact < max_rel_sem, f"standard error {s / exact:.3%} above the {max_rel_sem:.0%} budget"
+    assert s / exact < max_rel_sem, (
+        f"standard error {s / exact:.3%} above the {max_rel_sem:.0%} budget"
+    )
     assert abs(m - exact) < 3 * s, (
         f"<w(L/2)^2> = {m:.6g} +/- {s:.3g} (1 SE) differs from the exact discrete value "
         f"{exact:.6g} by {abs(m - exact) / s:.2f} standard errors (limit 3)"

@@ -47,8 +47,6 @@ class ElementBatch(ABC):
     node_dofs: ClassVar[int]
     translation_dofs: ClassVar[tuple[int, ...]]
     rotation_dofs: ClassVar[tuple[int, ...]]
-    #: rotation DOFs (positions in the node block) that carry bending, used on the linear path
-    bending_rotation_dofs: ClassVar[tuple[int, ...]]
     #: element_options keys this type accepts
     option_names: ClassVar[tuple[str, ...]] = ()
 
@@ -67,7 +65,9 @@ class ElementBatch(ABC):
         self.length = np.linalg.norm(d, axis=1)
         self.tangent = d / self.length[:, None]
         self.EI = np.broadcast_to(np.asarray(EI, dtype=float), (self.n_el,)).copy()
-        self.EA = None if EA is None else np.broadcast_to(np.asarray(EA, float), (self.n_el,)).copy()
+        self.EA = (
+            None if EA is None else np.broadcast_to(np.asarray(EA, float), (self.n_el,)).copy()
+        )
         options = dict(options or {})
         unknown = set(options) - set(self.option_names)
         if unknown:
@@ -86,6 +86,14 @@ class ElementBatch(ABC):
     @abstractmethod
     def transverse_directions(self) -> np.ndarray:
         """Unit transverse directions, shape (n_el, dim - 1, dim)."""
+
+    @abstractmethod
+    def bending_rotation_directions(self) -> np.ndarray:
+        """Global rotation directions that carry bending, shape (n_el, k, len(rotation_dofs)).
+
+        The model keeps, at each node, only the span of these directions of the adjacent
+        elements (torsion is not modelled).
+        """
 
     # -- constant matrices (global frame) --------------------------------------------------------
     @abstractmethod
@@ -110,6 +118,10 @@ class ElementBatch(ABC):
 
         Shape (n_el, dim - 1, 2 node_dofs); used for the paper's element noise (Eq. 8).
         """
+
+    @abstractmethod
+    def uniform_axial_unit_loads(self) -> np.ndarray:
+        """Nodal loads of a unit uniform axial load, shape (n_el, 1, 2 node_dofs)."""
 
     # -- nonlinear (finite deflection) ----------------------------------------------------------
     @abstractmethod

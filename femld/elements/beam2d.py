@@ -60,14 +60,17 @@ def hermite_matrices(h: np.ndarray) -> dict[str, np.ndarray]:
     def mat(rows):
         return np.concatenate([np.concatenate(r, axis=2) for r in rows], axis=1)
 
-    bend = mat(
-        [
-            [12 * o, 6 * h, -12 * o, 6 * h],
-            [6 * h, 4 * h**2, -6 * h, 2 * h**2],
-            [-12 * o, -6 * h, 12 * o, -6 * h],
-            [6 * h, 2 * h**2, -6 * h, 4 * h**2],
-        ]
-    ) / h**3
+    bend = (
+        mat(
+            [
+                [12 * o, 6 * h, -12 * o, 6 * h],
+                [6 * h, 4 * h**2, -6 * h, 2 * h**2],
+                [-12 * o, -6 * h, 12 * o, -6 * h],
+                [6 * h, 2 * h**2, -6 * h, 4 * h**2],
+            ]
+        )
+        / h**3
+    )
     mass = mat(
         [
             [156 * o, 22 * h, 54 * o, -13 * h],
@@ -115,16 +118,13 @@ class Beam2D(ElementBatch):
     node_dofs: ClassVar[int] = 3
     translation_dofs: ClassVar[tuple[int, ...]] = (0, 1)
     rotation_dofs: ClassVar[tuple[int, ...]] = (2,)
-    bending_rotation_dofs: ClassVar[tuple[int, ...]] = (2,)
     option_names: ClassVar[tuple[str, ...]] = ("membrane",)
 
     def __init__(self, X1, X2, EI, EA, options=None):
         super().__init__(X1, X2, EI, EA, options)
         membrane = self.options.get("membrane", "averaged")
         if membrane not in ("averaged", "full"):
-            raise ValueError(
-                f"element_options.membrane = {membrane!r}; use 'averaged' or 'full'"
-            )
+            raise ValueError(f"element_options.membrane = {membrane!r}; use 'averaged' or 'full'")
         self.membrane = membrane
         c, s = self.tangent[:, 0], self.tangent[:, 1]
         T = np.zeros((self.n_el, 6, 6))
@@ -159,6 +159,9 @@ class Beam2D(ElementBatch):
         t = self.tangent
         return np.stack([-t[:, 1], t[:, 0]], axis=1)[:, None, :]
 
+    def bending_rotation_directions(self) -> np.ndarray:
+        return np.ones((self.n_el, 1, 1))
+
     # -- constant matrices -------------------------------------------------------------------------
     def bending_stiffness(self) -> np.ndarray:
         return self._to_global(self._embed(K4=self.EI[:, None, None] * self._h["bend"]))
@@ -184,6 +187,11 @@ class Beam2D(ElementBatch):
     def uniform_transverse_unit_loads(self) -> np.ndarray:
         fl = np.zeros((self.n_el, 6))
         fl[:, _TR] = self._h["load"]
+        return np.einsum("eji,ej->ei", self.T, fl)[:, None, :]
+
+    def uniform_axial_unit_loads(self) -> np.ndarray:
+        fl = np.zeros((self.n_el, 6))
+        fl[:, _AX] = 0.5 * self.length[:, None]
         return np.einsum("eji,ej->ei", self.T, fl)[:, None, :]
 
     # -- finite deflection -------------------------------------------------------------------------

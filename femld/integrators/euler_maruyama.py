@@ -85,9 +85,7 @@ class EulerMaruyama(Integrator):
             if self.noisy:
                 if model.bath.noise == "consistent":
                     # D D^T = dt C^-1 (2 kT C) C^-1 = 2 kT dt C^-1: draw n normals, not 6 n_el
-                    D = np.sqrt(2 * model.bath.kT * self.dt) * np.linalg.cholesky(
-                        0.5 * (Ci + Ci.T)
-                    )
+                    D = np.sqrt(2 * model.bath.kT * self.dt) * np.linalg.cholesky(0.5 * (Ci + Ci.T))
                 else:
                     D = np.sqrt(self.dt) * Ci @ noise_generator(model).toarray()
                 self._DT = D.T.copy()

@@ -1,0 +1,102 @@
+"""Command line: run, solve, validate; bad input gives exit code 2 and no traceback."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+
+import pytest
+import yaml
+from scenes import filament_scene
+
+from femld.cli import main
+
+
+def write(tmp_path, d, name="scene.yaml"):
+    p = tmp_path / name
+    p.write_text(yaml.safe_dump(d))
+    return str(p)
+
+
+def test_run_writes_summary(tmp_path, capsys):
+    d = filament_scene(n=4, dt=1.5e-8, t_end=3e-5, ensemble=8, sample_every=10)
+    code = main(["run", write(tmp_path, d), "--out", str(tmp_path / "out"), "--quiet"])
+    assert code == 0
+    s = json.loads((tmp_path / "out" / "summary.json").read_text())
+    assert set(s["observables"]["midpoint_w2"]) >= {"mean", "sem"}
+    assert s["steps"] == 2000 and s["wall_s"] > 0
+    assert s["observables"]["midpoint_w2"]["sem"] > 0
+
+
+def test_solve_writes_static_summary(tmp_path):
+    d = filament_scene(
+        n=4, bath=False, loads=[{"type": "distributed", "filament": "f1", "q": [0.0, -1.0]}]
+    )
+    d["observe"] = ["midpoint_deflection"]
+    assert main(["solve", write(tmp_path, d), "--out", str(tmp_path / "o"), "--quiet"]) == 0
+    s = json.loads((tmp_path / "o" / "summary.json").read_text())
+    assert s["observables"]["midpoint_deflection"]["mean"] == pytest.approx(-5 / 38400, rel=1e-10)
+
+
+def test_validate_lists_terms_and_limit(tmp_path, capsys):
+    d = filament_scene(n=10, dt=4e-10, t_end=5e-4, ensemble=64)
+    assert main(["validate", write(tmp_path, d)]) == 0
+    out = capsys.readouterr().out
+    assert "active physics terms: bending, thermal noise (element)" in out
+    assert "stability limit: dt < 7.93651e-10" in out
+
+
+BAD_CLI = [
+    (lambda d: d["model"]["filaments"][0]["material"].update(EI=0.0), "EI"),
+    (lambda d: d["integrator"].update(dt=1e-6), "stability limit"),
+    (lambda d: d["model"].update(element="nope"), "known element types: beam2d"),
+    (lambda d: d["model"]["supports"].pop(), "free rigid-body mode"),
+    (lambda d: d.update(observe=["w9"]), "known observables"),
+]
+
+
+@pytest.mark.parametrize("k", range(len(BAD_CLI)))
+def test_bad_input_exit_2_without_traceback(tmp_path, k):
+    mutate, needle = BAD_CLI[k]
+    d = filament_scene(n=4, dt=1e-8, t_end=1e-6)
+    mutate(d)
+    path = write(tmp_path, d)
+    p = subprocess.run(
+        [sys.executable, "-m", "femld.cli", "run", path, "--out", str(tmp_path / "o")],
+        capture_output=True,
+        text=True,
+    )
+    assert p.returncode == 2, p.stderr
+    assert needle in p.stderr
+    assert "Traceback" not in p.stderr
+    assert len(p.stderr.strip().splitlines()) == 1
+
+
+def test_missing_file_exit_2(tmp_path):
+    assert main(["validate", str(tmp_path / "none.yaml")]) == 2
+
+
+def test_nonfinite_run_stops_with_step_and_keeps_samples(tmp_path, monkeypatch):
+    import numpy as np
+
+    import femld
+    from femld.integrators.euler_maruyama import EulerMaruyama
+    from femld.simulation import NonFiniteError
+
+    orig = EulerMaruyama.advance
+
+    def poisoned(self, state, n):
+        new = orig(self, state, n)
+        if new.step >= 500:
+            new.q[0, 3] = np.nan
+        return new
+
+    monkeypatch.setattr(EulerMaruyama, "advance", poisoned)
+    sc = femld.Scene.model_validate(
+        filament_scene(n=4, dt=1e-8, t_end=1e-5, ensemble=2, sample_every=100)
+    )
+    with pytest.raises(NonFiniteError, match=r"step 400 .* and step 500") as e:
+        femld.run_scene(sc)
+    assert "filament 'f1' node" in str(e.value)
+    assert len(e.value.result.times) == 5
