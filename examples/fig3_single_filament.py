@@ -57,6 +57,7 @@ def variant(
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--quick", action="store_true", help="short runs (about a minute)")
+    ap.add_argument("--smoke", action="store_true", help="seconds-long runs (tests only)")
     ap.add_argument("--out", default="figures/fig3_single_filament.png")
     args = ap.parse_args(argv)
     import matplotlib
@@ -75,6 +76,8 @@ def main(argv=None):
     # (a) three independent runs
     t_end = 5e-4 if args.quick else 1.5e-3
     ens = 24 if args.quick else 64
+    if args.smoke:
+        t_end, ens = 2e-5, 2
     for seed in (1, 2, 3):
         sc = variant(base, seed=seed, ensemble=ens, t_end=t_end)
         res = femld.run_scene(sc)
@@ -99,10 +102,19 @@ def main(argv=None):
     ax2.semilogx(ns, exact_el, "C0-", label="exact discrete, element noise (Eq. 8)")
     ax2.axhline(1.0, color="C1", ls="-", label="exact discrete, consistent noise = continuum")
     runs = [(4, 1.5e-8, 2e-3, 256), (10, 4e-10, 6e-4, 40 if args.quick else 160)]
+    if args.smoke:
+        runs = [(4, 1.5e-8, 1e-3, 4), (10, 4e-10, 1e-4, 2)]
     for k, (n, dt, te, B) in enumerate(runs):
         for j, noise in enumerate(("element", "consistent")):
             sc = variant(
-                base, n=n, noise=noise, ensemble=B, t_end=te, dt=dt, seed=10 + k, burn_in=3 * tau1
+                base,
+                n=n,
+                noise=noise,
+                ensemble=B,
+                t_end=te,
+                dt=dt,
+                seed=10 + k,
+                burn_in=min(3 * tau1, 0.5 * te),
             )
             res = femld.run_scene(sc)
             o = res.summary["observables"]["midpoint_w2"]

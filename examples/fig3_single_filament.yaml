@@ -14,5 +14,5 @@ model:
     - {type: hinge, filament: f1, at: start}
     - {type: hinge, filament: f1, at: end}
 integrator: {type: euler-maruyama, dt: 4.0e-10}   # 0.50 of the explicit stability limit
-run: {t_end: 5.0e-4, burn_in: 1.0e-4, sample_every: 50, ensemble: 160, seed: 1}
+run: {t_end: 5.0e-4, burn_in: 1.0e-4, sample_every: 50, ensemble: 256, seed: 1}
 observe: [midpoint_w2, midpoint_deflection, energy]

@@ -46,3 +46,35 @@ def total_energy(model, q: np.ndarray) -> np.ndarray:
     x = model.full(q)
     U = model.elements.energy(model.element_dofs(x)).sum(-1)
     return U - x @ model.f_full
+
+
+class ForceEvaluator:
+    """Fast repeated evaluation of ``f - P^T grad U(P q + x0)`` for an ensemble of states.
+
+    The gather ``q -> x[dofmap]`` and the scatter back are one dense (small models) or sparse
+    product each, precomputed once; the element batch does the physics in one vectorised call.
+    """
+
+    DENSE_MAX = 4_000_000  # entries of the dense gather matrix
+
+    def __init__(self, model):
+        self.model = model
+        G = model.element_gather
+        self.shape = (model.n_elements, 2 * model.node_dofs)
+        self.x0e = model.x0[model.dofmap.ravel()]
+        self.dense = G.shape[0] * G.shape[1] <= self.DENSE_MAX
+        self.G = G.toarray() if self.dense else G.tocsr()
+        self.GT = self.G.T.copy() if self.dense else self.G.T.tocsr()
+        self.f = model.f
+
+    def element_dofs(self, q: np.ndarray) -> np.ndarray:
+        """Element DOFs (B, n_el, 2nd) of reduced states ``q`` (B, n_red)."""
+        xe = q @ self.GT if self.dense else (self.G @ q.T).T
+        return (xe + self.x0e).reshape(q.shape[:-1] + self.shape)
+
+    def residual(self, q: np.ndarray) -> np.ndarray:
+        """External minus internal force in reduced coordinates, shape (B, n_red)."""
+        fe = self.model.elements.internal_force(self.element_dofs(q))
+        flat = fe.reshape(q.shape[0], -1)
+        fi = flat @ self.G if self.dense else (self.GT @ flat.T).T
+        return self.f - fi

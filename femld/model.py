@@ -87,6 +87,8 @@ class Model:
     f_full: np.ndarray
     terms: tuple[str, ...]
     dof_owner: tuple[tuple[int, int], ...] = field(repr=False)
+    #: reduced DOFs that move only along element axes (no transverse drag): the fast set
+    axial_dofs: np.ndarray = field(default_factory=lambda: np.zeros(0, np.int64), repr=False)
 
     # -- construction ----------------------------------------------------------------------------
     @classmethod
@@ -170,6 +172,10 @@ class Model:
         rots = list(ecls.rotation_dofs)
         normals = elements.transverse_directions()  # (n_el, dim-1, dim)
         brot = elements.bending_rotation_directions()  # (n_el, k, n_rot)
+        m_adj: dict[int, list[int]] = {}
+        for e, (a, b) in enumerate(element_nodes):
+            m_adj.setdefault(int(a), []).append(e)
+            m_adj.setdefault(int(b), []).append(e)
         node_trans: list[list[np.ndarray]] = [[] for _ in range(n_nodes)]
         node_rot: list[list[np.ndarray]] = [[] for _ in range(n_nodes)]
         for m in meshes:
@@ -178,7 +184,7 @@ class Model:
                 if linear:
                     node_trans[node] = [normals[adj[-1], a] for a in range(dim - 1)]
                 else:
-                    node_trans[node] = list(np.eye(dim))
+                    node_trans[node] = _axial_first(normals, m_adj.get(node, adj))
                 node_rot[node] = _span(np.concatenate([brot[e] for e in adj]))
         x0 = np.zeros(n_full)
         fixed_t = np.zeros(n_nodes, bool)
@@ -215,9 +221,13 @@ class Model:
                     x0[node * nd + rots[0]] = s.rotation
         rows, cols, vals = [], [], []
         n_red = 0
+        axial: list[int] = []
         for node in range(n_nodes):
             if not fixed_t[node]:
                 for v in node_trans[node]:
+                    adj_normals = normals[m_adj[node]].reshape(-1, dim)
+                    if not linear and np.all(np.abs(adj_normals @ v) < 1e-12):
+                        axial.append(n_red)
                     for a, comp in zip(trans, v, strict=True):
                         if comp != 0.0:
                             rows.append(node * nd + a)
@@ -283,6 +293,7 @@ class Model:
             f_full=f_full,
             terms=tuple(terms),
             dof_owner=tuple(owner),
+            axial_dofs=np.asarray(axial, dtype=np.int64),
         )
         model.check_constrained()
         return model
@@ -312,6 +323,14 @@ class Model:
     def linear(self) -> bool:
         """True on the linear small-deflection path (no EA anywhere)."""
         return not self.elements.nonlinear
+
+    @property
+    def fast_axial(self) -> np.ndarray:
+        """Reduced DOFs in axial equilibrium at every instant (no drag: ``xi_axial = 0``)."""
+        if self.linear:
+            return np.zeros(0, np.int64)
+        xi_ax = self.spec.bath.xi_axial if self.spec.bath is not None else 0.0
+        return self.axial_dofs if xi_ax == 0.0 else np.zeros(0, np.int64)
 
     @property
     def bath(self):
@@ -490,6 +509,20 @@ def _span(vectors: np.ndarray, tol: float = 1e-9) -> list[np.ndarray]:
     if rank == 1:
         return [vectors[0] / np.linalg.norm(vectors[0])]
     return list(Vt[:rank])
+
+
+def _axial_first(normals: np.ndarray, adj: list[int]) -> list[np.ndarray]:
+    """Orthonormal translation basis of a node: directions with no transverse component in
+    any adjacent element (pure axial motion) first, then the rest."""
+    dim = normals.shape[-1]
+    Nn = normals[adj].reshape(-1, dim)
+    _, sv, Vt = np.linalg.svd(Nn, full_matrices=True)
+    rank = int(np.sum(sv > 1e-9))
+    axial = list(Vt[rank:])
+    rest = list(Vt[:rank])
+    basis = axial + rest
+    # keep clean coordinate axes where they are the answer (readable DOF names)
+    return [np.where(np.abs(v) < 1e-14, 0.0, v) for v in basis]
 
 
 def _fmt(v) -> str:

@@ -10,6 +10,22 @@ Order: weak order 1 in ``dt`` (the stationary variance of a mode with rate ``lam
 biased by ``1/(1 - lambda dt / 2)``, which :func:`femld.theory.linear.em_stationary_covariance`
 gives exactly); strong order 1 for this additive noise.
 
+Extensible path (``EA`` given, the paper's three-step scheme, Eqs. 13-18): the reduced DOFs
+split into the *fast* axial set ``a`` (directions with no transverse component in any adjacent
+element and no drag when ``xi_axial = 0``) and the *slow* rest ``s``.  Each step
+
+1. solves axial equilibrium with the deflections frozen (Eqs. 13-14),
+   ``a* = a + H_aa^-1 r_a(q)`` with ``r = f - grad U``; ``U`` is quadratic in ``a`` with the
+   constant Hessian ``H_aa = EA/dx`` (assembled), factorised once, so one solve is exact;
+2. computes the transverse velocity from Eq. 15/17, ``C_ss s' = r_s(q*) + F_s``, with
+   ``a' = 0`` (Eq. 16);
+3. updates ``s <- s + dt s'`` (Eq. 18).
+
+At a crosslink, a node whose axial direction for one filament is transverse for another has no
+fast direction, so it moves with the slow set: the paper's junction rule (Eqs. B5-B6) follows
+from the global formulation without special cases.  With ``xi_axial > 0`` the fast set is empty
+and every DOF takes the explicit step (Appendix A; see ``finite-axial-drag``).
+
 Stability: the step is stable only for ``dt < 2 / lambda_max(C^-1 K)``; the limit shrinks like
 ``dx^4``.  The constructor refuses a larger ``dt`` with a message giving the limit.
 
@@ -61,12 +77,11 @@ class EulerMaruyama(Integrator):
 
     def __init__(self, model, dt: float, **options):
         super().__init__(model, dt, **options)
-        if not model.linear:
-            raise ModelError(
-                "integrator euler-maruyama: this model is extensible (material.EA given); the "
-                "fast-axial scheme for it is not available in this version of femld"
-            )
-        self._limit = explicit_stability_limit(model.K, model.C)
+        self.nonlinear = not model.linear
+        if self.nonlinear:
+            self._setup_nonlinear()
+        else:
+            self._limit = explicit_stability_limit(model.K, model.C)
         if self.dt >= self._limit:
             raise StabilityError(
                 f"integrator.dt = {self.dt:.6g} is above the explicit stability limit "
@@ -75,6 +90,10 @@ class EulerMaruyama(Integrator):
             )
         self.noisy = model.bath is not None
         self.loaded = model.has_loads
+        if self.nonlinear:
+            self._setup_nonlinear_noise()
+            self.n_random = self._DT.shape[0] if self.noisy else 0
+            return
         n = model.n_red
         self.dense = n <= self.DENSE_MAX
         if self.dense:
@@ -97,6 +116,69 @@ class EulerMaruyama(Integrator):
                 self._sqdt = 1.0 / np.sqrt(self.dt)
         self.n_random = self._n_random()
 
+    def _setup_nonlinear(self) -> None:
+        from ..assembly import ForceEvaluator, tangent_stiffness
+
+        model = self.model
+        n = model.n_red
+        if n > self.DENSE_MAX * 8:
+            raise ModelError(
+                f"integrator {self.name}: {n} free DOFs is beyond the explicit nonlinear path's "
+                f"dense limit ({self.DENSE_MAX * 8}); use an implicit integrator"
+            )
+        self._fe = ForceEvaluator(model)
+        fast = model.fast_axial
+        slow = np.setdiff1d(np.arange(n), fast)
+        self._fast, self._slow = fast, slow
+        K0 = tangent_stiffness(model, np.zeros(n)).toarray()
+        if len(fast):
+            self._Hcho = sla.cho_factor(K0[np.ix_(fast, fast)])
+            q0 = np.zeros((1, n))
+            q0[:, fast] += sla.cho_solve(self._Hcho, self._fe.residual(q0)[:, fast].T).T
+            K0 = tangent_stiffness(model, q0[0]).toarray()
+            Kff = K0[np.ix_(fast, fast)]
+            Keff = K0[np.ix_(slow, slow)] - K0[np.ix_(slow, fast)] @ np.linalg.solve(
+                Kff, K0[np.ix_(fast, slow)]
+            )
+        else:
+            Keff = K0
+        Css = model.C.toarray()[np.ix_(slow, slow)]
+        self._Ci = sla.cho_solve(sla.cho_factor(Css), np.eye(len(slow)))
+        lam = sla.eigh(Keff, Css, eigvals_only=True)
+        self._limit = 2.0 / lam.max()
+
+    def _setup_nonlinear_noise(self) -> None:
+        model, slow, Ci = self.model, self._slow, self._Ci
+        if not self.noisy:
+            return
+        if model.bath.noise == "consistent":
+            D = np.sqrt(2 * model.bath.kT * self.dt) * np.linalg.cholesky(0.5 * (Ci + Ci.T))
+        else:
+            D = np.sqrt(self.dt) * Ci @ noise_generator(model).toarray()[slow]
+        self._DT = D.T.copy()
+
+    def _advance_nonlinear(self, state: State, n: int) -> State:
+        q, rng = state.q.copy(), state.rng
+        B = q.shape[0]
+        fast, slow, fe, dt = self._fast, self._slow, self._fe, self.dt
+        CiT = self._Ci.T
+        m = self.n_random
+        block = max(1, self.BLOCK_FLOATS // max(1, B * max(m, 1)))
+        done = 0
+        while done < n:
+            k = min(block, n - done)
+            noise = rng.standard_normal((k, B, m)) @ self._DT if self.noisy else None
+            for i in range(k):
+                r = fe.residual(q)
+                if len(fast):
+                    q[:, fast] += sla.cho_solve(self._Hcho, r[:, fast].T).T
+                    r = fe.residual(q)
+                q[:, slow] += dt * (r[:, slow] @ CiT)
+                if noise is not None:
+                    q[:, slow] += noise[i]
+            done += k
+        return State(q=q, t=(state.step + n) * dt, step=state.step + n, rng=rng)
+
     def _n_random(self) -> int:
         if not self.noisy:
             return 0
@@ -109,6 +191,8 @@ class EulerMaruyama(Integrator):
         return self.advance(state, 1)
 
     def advance(self, state: State, n: int) -> State:
+        if self.nonlinear:
+            return self._advance_nonlinear(state, n)
         q, rng = state.q, state.rng
         B = q.shape[0]
         done = 0

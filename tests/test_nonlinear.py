@@ -1,0 +1,70 @@
+"""Extensible (von Karman) model: fast-axial Euler-Maruyama scheme at zero temperature."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from scenes import filament_scene
+
+import femld
+from femld.assembly import total_energy
+from femld.static import solve_static
+
+EI, EA, L = 100.0, 1e6, 1.0
+EPS_C = np.pi**2 * EI / (EA * L**2)
+
+
+def compressed(ratio, n=4, bath=False, loads=(), **kw):
+    d = filament_scene(n=n, EA=EA, bath=bath, loads=list(loads), **kw)
+    d["model"]["supports"][1] = {
+        "type": "prescribed",
+        "filament": "f1",
+        "at": "end",
+        "displacement": [-ratio * EPS_C * L, 0.0],
+    }
+    return femld.Scene.model_validate(d)
+
+
+def test_axial_dofs_are_the_fast_set_and_have_no_drag():
+    m = compressed(1.0).compile()
+    assert len(m.fast_axial) == 3
+    C = m.C.toarray()
+    assert np.all(C[np.ix_(m.fast_axial, m.fast_axial)] == 0.0)
+
+
+def test_straight_compressed_filament_carries_EA_eps_at_zero_temperature():
+    sc = compressed(0.5, dt=1e-8, t_end=1e-6, observe=("axial_force",))
+    res = femld.run_scene(sc)
+    F = res.summary["observables"]["axial_force"]["mean"]
+    assert F == pytest.approx(EA * 0.5 * EPS_C, rel=1e-10)
+
+
+def test_relaxation_energy_decreases_monotonically_to_buckled_static_state():
+    """Post-buckling (eps = 3 eps_c) from a slightly perturbed start, zero temperature."""
+    load = [{"type": "distributed", "filament": "f1", "q": [0.0, -1.0]}]
+    sc = compressed(
+        3.0, loads=load, dt=1.5e-8, t_end=1e-3, sample_every=1000, observe=("energy", "axial_force")
+    )
+    model = sc.compile()
+    from femld.api import build_integrator
+    from femld.integrators.base import State
+
+    integ = build_integrator(model, sc.integrator)
+    st = State.initial(model, 1, 0)
+    energies = []
+    for _ in range(70):  # 70 x 1000 steps = 1.05e-3 ~ 10 tau_1: growth, then settling
+        st = integ.advance(st, 1000)
+        energies.append(total_energy(model, st.q)[0])
+    dE = np.diff(energies)
+    assert np.all(dE <= 1e-12 * abs(energies[0])), "energy must not increase"
+    assert energies[-1] < energies[0] - 1.0, "the filament must have buckled"
+    static = solve_static(model, q0=st.q[0])
+    assert np.allclose(st.q[0], static.q, rtol=1e-4, atol=1e-9 * np.abs(static.q).max())
+    from femld.observables import compile_observables, evaluate
+    from femld.scene import ObservableSpec
+
+    obs = compile_observables(model, [ObservableSpec(name="axial_force")])
+    F = evaluate(model, obs, model.full(static.q[None]))["axial_force"][0]
+    Fc = np.pi**2 * EI / L**2
+    # shallow post-buckling: F close to the Euler load (the transverse load lowers it a bit)
+    assert 0.98 < F / Fc < 1.05, f"post-buckling force {F / Fc:.4f} F_c0"
