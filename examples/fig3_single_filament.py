@@ -79,7 +79,7 @@ def main(argv=None):
     if args.smoke:
         t_end, ens = 2e-5, 2
     for seed in (1, 2, 3):
-        sc = variant(base, seed=seed, ensemble=ens, t_end=t_end)
+        sc = variant(base, seed=seed, ensemble=ens, t_end=t_end, burn_in=0.0)
         res = femld.run_scene(sc)
         t = res.times
         w2 = res.averaged("midpoint_w2")

@@ -94,5 +94,9 @@ class Registry:
 elements = Registry(
     "element type", "femld.elements", ("femld.elements.beam2d", "femld.elements.beam3d")
 )
-integrators = Registry("integrator", "femld.integrators", ("femld.integrators.euler_maruyama",))
+integrators = Registry(
+    "integrator",
+    "femld.integrators",
+    ("femld.integrators.euler_maruyama", "femld.integrators.finite_axial_drag"),
+)
 observables = Registry("observable", "femld.observables", ("femld.observables",))

@@ -68,3 +68,28 @@ def test_relaxation_energy_decreases_monotonically_to_buckled_static_state():
     Fc = np.pi**2 * EI / L**2
     # shallow post-buckling: F close to the Euler load (the transverse load lowers it a bit)
     assert 0.98 < F / Fc < 1.05, f"post-buckling force {F / Fc:.4f} F_c0"
+
+
+def test_finite_axial_drag_refuses_zero_axial_drag_and_states_its_limit():
+    from femld.api import build_integrator
+    from femld.integrators.base import StabilityError
+
+    sc = compressed(0.0, bath=True, dt=1e-9, t_end=1e-8)
+    spec = sc.integrator.model_copy(update={"type": "finite-axial-drag"})
+    with pytest.raises(femld.ModelError, match="xi_axial > 0"):
+        build_integrator(sc.compile(), spec)
+    sc = compressed(0.0, bath=True, xi_axial=0.5, dt=1e-6, t_end=1e-8)
+    spec = sc.integrator.model_copy(update={"type": "finite-axial-drag"})
+    model = sc.compile()
+    assert len(model.fast_axial) == 0
+    with pytest.raises(StabilityError) as e:
+        build_integrator(model, spec)
+    limit = float(str(e.value).split("= ")[2].split(" ")[0])
+    # the axial modes set it: 2 / lambda_ax with lambda_ax ~ 12 EA / (xi_ax dx^2) at most
+    assert 2 * 0.5 * 0.25**2 / (12 * EA) < limit < 2 * 0.5 * 0.25**2 / EA
+    ok = spec.model_copy(update={"dt": 0.9 * limit})
+    integ = build_integrator(model, ok)
+    from femld.integrators.base import State
+
+    st = integ.advance(State.initial(model, 2, 1), 2000)
+    assert np.all(np.isfinite(st.q)) and np.abs(st.q).max() < 0.1
