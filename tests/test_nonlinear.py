@@ -93,3 +93,78 @@ def test_finite_axial_drag_refuses_zero_axial_drag_and_states_its_limit():
 
     st = integ.advance(State.initial(model, 2, 1), 2000)
     assert np.all(np.isfinite(st.q)) and np.abs(st.q).max() < 0.1
+
+
+@pytest.mark.parametrize(
+    "points", [((0, 0), (1, 0)), ((0, 0), (0.6, 0.8)), ((0, 0, 0), (0.3, 0.4, 0.5))]
+)
+def test_fast_force_evaluator_equals_element_assembly(points):
+    from femld.assembly import ForceEvaluator, internal_force
+
+    d = filament_scene(n=5, EA=EA, points=points)
+    d["model"]["supports"][1] = {
+        "type": "prescribed",
+        "filament": "f1",
+        "at": "end",
+        "displacement": [-0.003] + [0.0] * (len(points[0]) - 1),
+    }
+    m = femld.Scene.model_validate(d).compile()
+    fe = ForceEvaluator(m)
+    assert fe.quadratic and fe.stretch
+    q = 1e-2 * np.random.default_rng(0).standard_normal((7, m.n_red))
+    r_fast = fe.residual(q)
+    r_ref = m.f - internal_force(m, q)
+    assert np.allclose(r_fast, r_ref, rtol=1e-12, atol=1e-12 * np.abs(r_ref).max())
+
+
+def critical_load(n):
+    """Discrete Euler load: smallest P with K_b v = P G_geo v on the slow (transverse) DOFs."""
+    import scipy.linalg as sla
+
+    from femld.assembly import tangent_stiffness
+
+    m = compressed(0.0, n=n).compile()
+    slow = np.setdiff1d(np.arange(m.n_red), m.fast_axial)
+    K0 = tangent_stiffness(m, np.zeros(m.n_red)).toarray()
+    # a compressed straight state: the tangent changes by -N G_geo on the slow DOFs
+    m1 = compressed(1e-3, n=n).compile()
+    from femld.integrators.euler_maruyama import EulerMaruyama
+
+    integ = EulerMaruyama(m1, 1e-12)
+    q = np.zeros((1, m1.n_red))
+    q[:, m1.fast_axial] += sla.cho_solve(integ._Hcho, integ._fe.residual(q)[:, m1.fast_axial].T).T
+    K1 = tangent_stiffness(m1, q[0]).toarray()
+    N = EA * 1e-3 * EPS_C  # compressive force of the straight state
+    Gg = (K0 - K1)[np.ix_(slow, slow)] / N
+    return sla.eigh(K0[np.ix_(slow, slow)], Gg, eigvals_only=True, subset_by_index=[0, 0])[0]
+
+
+def test_discrete_euler_load_converges_at_fourth_order():
+    ns = np.array([2, 4, 8, 16])
+    Pc = np.pi**2 * EI / L**2
+    err = np.array([critical_load(int(n)) / Pc - 1 for n in ns])
+    assert np.all(err > 0), "the Hermite model is stiffer than the continuum"
+    slope = np.polyfit(np.log(ns), np.log(err), 1)[0]
+    assert slope == pytest.approx(-4.0, abs=0.3), f"convergence rate {slope:.2f}, expected -4"
+
+
+def test_3d_filament_in_a_plane_behaves_like_2d():
+    """Same noise-free relaxation under an in-plane load: identical in-plane motion."""
+    load2 = [{"type": "distributed", "filament": "f1", "q": [0.0, -1.0]}]
+    load3 = [{"type": "distributed", "filament": "f1", "q": [0.0, -1.0, 0.0]}]
+    kw = dict(
+        n=4,
+        EA=EA,
+        bath=False,
+        dt=1e-8,
+        t_end=2e-4,
+        sample_every=1000,
+        observe=("midpoint_deflection", "axial_force", "energy"),
+    )
+    r2 = femld.run_scene(femld.Scene.model_validate(filament_scene(loads=load2, **kw)))
+    r3 = femld.run_scene(
+        femld.Scene.model_validate(filament_scene(loads=load3, points=((0, 0, 0), (1, 0, 0)), **kw))
+    )
+    for key in ("midpoint_deflection", "axial_force", "energy"):
+        a, b = r2.samples[key], r3.samples[key]
+        assert np.allclose(a, b, rtol=1e-9, atol=1e-14 * np.abs(a).max()), key
