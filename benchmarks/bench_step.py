@@ -22,17 +22,28 @@ import femld
 from femld.api import build_integrator
 
 
-def scene(n: int, B: int, noise: str = "element", integrator: str = "euler-maruyama", **opts):
+def scene(
+    n: int,
+    B: int,
+    noise: str = "element",
+    integrator: str = "euler-maruyama",
+    dim: int = 2,
+    EA: float | None = None,
+    **opts,
+):
+    mat = {"EI": 100.0} if EA is None else {"EI": 100.0, "EA": EA}
     return femld.Scene.model_validate(
         {
             "model": {
+                "dimension": dim,
+                "element": "beam2d" if dim == 2 else "beam3d",
                 "bath": {"kT": 1.0, "xi": 1.0, "noise": noise},
                 "filaments": [
                     {
                         "id": "f",
-                        "points": [[0, 0], [1, 0]],
+                        "points": [[0.0] * dim, [1.0] + [0.0] * (dim - 1)],
                         "n_elements": n,
-                        "material": {"EI": 100.0},
+                        "material": mat,
                     }
                 ],
                 "supports": [
@@ -63,17 +74,20 @@ def time_steps(integ, model, B: int, budget: float) -> float:
     return per
 
 
-def measure(n: int, B: int, budget: float, integrator="euler-maruyama", frac=0.5) -> dict:
-    sc = scene(n, B, integrator=integrator)
+def measure(
+    n: int, B: int, budget: float, integrator="euler-maruyama", frac=0.5, dim=2, EA=None
+) -> dict:
+    sc = scene(n, B, integrator=integrator, dim=dim, EA=EA)
     model = sc.compile()
-    from femld.integrators.euler_maruyama import explicit_stability_limit
-
-    dt = frac * explicit_stability_limit(model.K, model.C)
+    probe = build_integrator(model, sc.integrator.model_copy(update={"dt": 1e-30}))
+    dt = frac * probe.stability_limit()
     spec = sc.integrator.model_copy(update={"dt": dt})
     integ = build_integrator(model, spec)
     per = time_steps(integ, model, B, budget)
     return {
         "integrator": integrator,
+        "path": "linear" if EA is None else "von Karman",
+        "dim": dim,
         "n_elements": n,
         "ensemble": B,
         "us_per_step": per * 1e6,
@@ -88,15 +102,24 @@ def main(argv=None):
     ap.add_argument("--plot", default=None)
     args = ap.parse_args(argv)
     rows = []
-    print(f"{'integrator':16s} {'n':>6s} {'B':>6s} {'us/step':>12s} {'element-steps/s':>16s}")
-    for n in (10, 100, 1000):
-        for B in (1, 64, 1024):
-            r = measure(n, B, args.budget)
-            rows.append(r)
-            print(
-                f"{r['integrator']:16s} {n:6d} {B:6d} {r['us_per_step']:12.1f} "
-                f"{r['element_steps_per_s']:16.3e}"
-            )
+    print(
+        f"{'integrator':16s} {'path':11s} {'dim':>3s} {'n':>6s} {'B':>6s} {'us/step':>12s} "
+        f"{'element-steps/s':>16s} {'vs linear':>9s}"
+    )
+    cases = [(2, None, n, B) for n in (10, 100, 1000) for B in (1, 64, 1024)]
+    cases += [(d, 1e6, n, B) for d in (2, 3) for n in (10, 100) for B in (1, 1024)]
+    linear = {}
+    for dim, EA, n, B in cases:
+        r = measure(n, B, args.budget, dim=dim, EA=EA)
+        if EA is None:
+            linear[(n, B)] = r["us_per_step"]
+        r["ratio_to_linear"] = r["us_per_step"] / linear[(n, B)]
+        rows.append(r)
+        print(
+            f"{r['integrator']:16s} {r['path']:11s} {dim:3d} {n:6d} {B:6d} "
+            f"{r['us_per_step']:12.1f} {r['element_steps_per_s']:16.3e} "
+            f"{r['ratio_to_linear']:9.2f}"
+        )
     if args.csv:
         with open(args.csv, "w", newline="") as fh:
             w = csv.DictWriter(fh, fieldnames=list(rows[0]))
@@ -110,7 +133,7 @@ def main(argv=None):
 
         fig, ax = plt.subplots(figsize=(5.5, 4))
         for B in (1, 64, 1024):
-            sel = [r for r in rows if r["ensemble"] == B]
+            sel = [r for r in rows if r["ensemble"] == B and r["path"] == "linear"]
             ax.loglog(
                 [r["n_elements"] for r in sel],
                 [r["element_steps_per_s"] for r in sel],

@@ -140,3 +140,107 @@ def _probe_quadratic(el) -> tuple[np.ndarray, np.ndarray]:
             hij = fij - a[:, i] - a[:, j] - 0.5 * (diag[:, i] + diag[:, j])
             H[:, i, j] = H[:, j, i] = hij
     return a, H
+
+
+class CondensedForce(ForceEvaluator):
+    r"""Slow-DOF force with the fast axial DOFs eliminated exactly (static condensation).
+
+    With the element strains ``eps = q_a A_a + g(s)`` linear in the fast axial DOFs ``a`` (their
+    Hessian ``M = A_a D A_a^T``, ``D = diag(EA dx)``, is constant) the axial equilibrium of
+    Eqs. 13-14 is solved in closed form,
+
+    .. math:: a^* = (f_a - g D A_a^T) M^{-1}, \qquad
+              N = D\,\varepsilon = g R + n_0, \quad R = D - D A_a^T M^{-1} A_a D ,
+
+    so the transverse force of Eq. 15/17 at ``(a*, s)`` costs one strain evaluation; ``a*`` is
+    reconstructed only when the state is read.  Identical to the paper's two-stage step.
+
+    The quadratic part of each element strain is written ``x^T H_e x / 2 = |y_e|^2 / 2`` with
+    ``y_e = L_e^T x`` and ``H_e = L_e L_e^T`` (rank 4 in 2D, 8 in 3D), so a force evaluation is
+    two products with precomputed operators: ``[lin | y] = s [A_s | L_s] + c`` and
+    ``r = b - s K_s - [N | N y] [A_s | L_s]^T``.
+    """
+
+    def __init__(self, model, fast: np.ndarray):
+        super().__init__(model)
+        if not (self.quadratic and self.stretch):
+            raise ValueError("condensation needs the element-averaged membrane strain")
+        el = model.elements
+        n = model.n_red
+        F = np.asarray(fast)
+        S = np.setdiff1d(np.arange(n), F)
+        self.fast, self.slow = F, S
+        n_el, k = self.n_el, self.k
+        a, H = _probe_quadratic(el)
+        w, V = np.linalg.eigh(H)  # (n_el, k), (n_el, k, k)
+        rank = int(np.max(np.sum(w > 1e-12 * np.abs(w).max(axis=1, keepdims=True), axis=1)))
+        Lf = V[:, :, -rank:] * np.sqrt(np.clip(w[:, None, -rank:], 0.0, None))  # (n_el, k, r)
+        self.r = rank
+        G = model.element_gather.tocsr()
+        # L blocks as one sparse (n_el k, n_el r) matrix; A as (n_el k, n_el)
+        rows = np.broadcast_to(
+            (np.arange(n_el)[:, None, None] * k + np.arange(k)[None, :, None]), Lf.shape
+        )
+        cols = np.broadcast_to(
+            (np.arange(n_el)[:, None, None] * rank + np.arange(rank)[None, None, :]), Lf.shape
+        )
+        Lb = sp.csr_matrix(
+            (Lf.ravel(), (rows.ravel(), cols.ravel())), shape=(n_el * k, n_el * rank)
+        )
+        Ab = sp.csr_matrix(
+            (a.ravel(), (np.arange(n_el * k), np.repeat(np.arange(n_el), k))),
+            shape=(n_el * k, n_el),
+        )
+        GA = (G.T @ Ab).toarray()  # (n_red, n_el)
+        GL = (G.T @ Lb).tocsr()  # (n_red, n_el r)
+        AF = GA[F]
+        D = el.EA * el.length
+        self.D = D
+        Minv = np.linalg.inv((AF * D) @ AF.T)
+        self.AFD = AF * D
+        self.Minv = Minv
+        self.R = np.diag(D) - self.AFD.T @ Minv @ self.AFD
+        self.fF = self.f[F]
+        self.n0 = self.fF @ Minv @ self.AFD
+        # constants from the prescribed displacements x0
+        self.lin0 = self.x0e @ Ab
+        self.y0 = np.asarray(Lb.T @ self.x0e)
+        Kr = self.Kr.toarray() if sp.issparse(self.Kr) else self.Kr
+        KrSS = Kr[np.ix_(S, S)]
+        self.rhs_S = self.f[S] - self.c[S]
+        ops = sp.hstack([sp.csr_matrix(GA[S]), GL[S], sp.csr_matrix(KrSS)]).tocsr()
+        self.n_lin, self.n_y = n_el, n_el * rank
+        dense = ops.shape[0] * ops.shape[1] <= self.DENSE_MAX
+        self.cond_dense = dense
+        self.Op = ops.toarray() if dense else ops
+        back = sp.vstack([sp.csr_matrix(GA[S].T), GL[S].T]).tocsr()  # (n_el + n_el r, n_S)
+        self.Back = back.toarray() if dense else back
+        self.Sr = (
+            np.repeat(np.eye(n_el), rank, axis=0) * 0.5
+            if dense
+            else sp.csr_matrix(
+                (
+                    np.full(n_el * rank, 0.5),
+                    (np.arange(n_el * rank), np.repeat(np.arange(n_el), rank)),
+                ),
+                shape=(n_el * rank, n_el),
+            )
+        )
+
+    def _m(self, x, M):
+        return x @ M if self.cond_dense else (M.T @ x.T).T
+
+    def slow_residual(self, s: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Force on the slow DOFs ``s`` (B, n_slow) at axial equilibrium, and the strains ``g``."""
+        P = self._m(s, self.Op)
+        nl, ny = self.n_lin, self.n_y
+        y = P[:, nl : nl + ny] + self.y0
+        g = P[:, :nl] + self.lin0 + self._m(y * y, self.Sr)
+        N = g @ self.R + self.n0
+        Ny = np.repeat(N, self.r, axis=-1) * y
+        r = self.rhs_S - P[:, nl + ny :] - self._m(np.concatenate([N, Ny], axis=-1), self.Back)
+        return r, g
+
+    def fast_dofs(self, g: np.ndarray) -> np.ndarray:
+        """Axial-equilibrium values of the fast DOFs for strains ``g`` (B, n_el)."""
+        return (self.fF - g @ self.AFD.T) @ self.Minv

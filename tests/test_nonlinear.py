@@ -168,3 +168,31 @@ def test_3d_filament_in_a_plane_behaves_like_2d():
     for key in ("midpoint_deflection", "axial_force", "energy"):
         a, b = r2.samples[key], r3.samples[key]
         assert np.allclose(a, b, rtol=1e-9, atol=1e-14 * np.abs(a).max()), key
+
+
+@pytest.mark.parametrize("dim", [2, 3])
+def test_condensed_step_equals_paper_two_stage_step(dim):
+    """Closed-form axial elimination reproduces the explicit two-stage scheme (Eqs. 13-18)."""
+    from femld.api import build_integrator
+    from femld.integrators.base import State
+
+    pts = ((0, 0), (1, 0)) if dim == 2 else ((0, 0, 0), (1, 0, 0))
+    d = filament_scene(n=5, EA=EA, points=pts, noise="consistent", dt=5e-9, t_end=1e-5)
+    d["model"]["supports"][1] = {
+        "type": "prescribed",
+        "filament": "f1",
+        "at": "end",
+        "displacement": [-2 * EPS_C] + [0.0] * (dim - 1),
+    }
+    sc = femld.Scene.model_validate(d)
+    model = sc.compile()
+    a = build_integrator(model, sc.integrator)
+    b = build_integrator(model, sc.integrator)
+    assert a._cond is not None
+    b._cond = None  # force the literal two-stage step
+    qa = a.advance(State.initial(model, 3, 5), 2000).q
+    qb = b.advance(State.initial(model, 3, 5), 2000).q
+    # the two-stage state holds the axial DOFs equilibrated before the last transverse update;
+    # one more axial solve (step 1) brings them to the condensed state's values
+    qb = qb + b._fe.residual(qb) @ b._Hfull
+    assert np.allclose(qa, qb, rtol=1e-8, atol=1e-10 * np.abs(qb).max())

@@ -126,8 +126,13 @@ class EulerMaruyama(Integrator):
                 f"integrator {self.name}: {n} free DOFs is beyond the explicit nonlinear path's "
                 f"dense limit ({self.DENSE_MAX * 8}); use an implicit integrator"
             )
-        self._fe = ForceEvaluator(model)
         fast = model.fast_axial
+        self._fe = ForceEvaluator(model)
+        self._cond = None
+        if len(fast) and self._fe.quadratic:
+            from ..assembly import CondensedForce
+
+            self._cond = CondensedForce(model, fast)
         slow = np.setdiff1d(np.arange(n), fast)
         self._fast, self._slow = fast, slow
         K0 = tangent_stiffness(model, np.zeros(n)).toarray()
@@ -146,6 +151,17 @@ class EulerMaruyama(Integrator):
         self._Ci = sla.cho_solve(sla.cho_factor(Css), np.eye(len(slow)))
         lam = sla.eigh(Keff, Css, eigvals_only=True)
         self._limit = 2.0 / lam.max()
+        # Dense maps on the whole reduced vector (zero outside their block) keep the step to
+        # a few matrix products without fancy indexing.
+        self._Hfull = None
+        if len(fast):
+            Hf = np.zeros((n, n))
+            Hf[np.ix_(fast, fast)] = sla.cho_solve(self._Hcho, np.eye(len(fast)))
+            self._Hfull = Hf
+        Mf = np.zeros((n, n))
+        Mf[np.ix_(slow, slow)] = self.dt * self._Ci.T
+        self._Mfull = Mf
+        self._Mslow = self.dt * self._Ci.T
 
     def _setup_nonlinear_noise(self) -> None:
         model, slow, Ci = self.model, self._slow, self._Ci
@@ -155,13 +171,40 @@ class EulerMaruyama(Integrator):
             D = np.sqrt(2 * model.bath.kT * self.dt) * np.linalg.cholesky(0.5 * (Ci + Ci.T))
         else:
             D = np.sqrt(self.dt) * Ci @ noise_generator(model).toarray()[slow]
-        self._DT = D.T.copy()
+        DT = np.zeros((D.shape[1], model.n_red))
+        DT[:, slow] = D.T
+        self._DT = DT
+        self._DT_slow = D.T.copy()
+
+    def _advance_condensed(self, state: State, n: int) -> State:
+        """Steps 1-3 with the axial equilibrium condensed out (see CondensedForce)."""
+        cond, rng = self._cond, state.rng
+        s = state.q[:, self._slow]
+        B = s.shape[0]
+        M = self._Mslow
+        m = self.n_random
+        block = max(1, self.BLOCK_FLOATS // max(1, B * max(m, 1)))
+        done = 0
+        while done < n:
+            k = min(block, n - done)
+            noise = rng.standard_normal((k, B, m)) @ self._DT_slow if self.noisy else None
+            for i in range(k):
+                r, _ = cond.slow_residual(s)
+                s = s + r @ M
+                if noise is not None:
+                    s += noise[i]
+            done += k
+        q = np.empty_like(state.q)
+        q[:, self._slow] = s
+        q[:, self._fast] = cond.fast_dofs(cond.slow_residual(s)[1])
+        return State(q=q, t=(state.step + n) * self.dt, step=state.step + n, rng=rng)
 
     def _advance_nonlinear(self, state: State, n: int) -> State:
-        q, rng = state.q.copy(), state.rng
+        if self._cond is not None:
+            return self._advance_condensed(state, n)
+        q, rng = state.q, state.rng
         B = q.shape[0]
-        fast, slow, fe, dt = self._fast, self._slow, self._fe, self.dt
-        CiT = self._Ci.T
+        fe, H, M = self._fe, self._Hfull, self._Mfull
         m = self.n_random
         block = max(1, self.BLOCK_FLOATS // max(1, B * max(m, 1)))
         done = 0
@@ -169,15 +212,13 @@ class EulerMaruyama(Integrator):
             k = min(block, n - done)
             noise = rng.standard_normal((k, B, m)) @ self._DT if self.noisy else None
             for i in range(k):
-                r = fe.residual(q)
-                if len(fast):
-                    q[:, fast] += sla.cho_solve(self._Hcho, r[:, fast].T).T
-                    r = fe.residual(q)
-                q[:, slow] += dt * (r[:, slow] @ CiT)
+                if H is not None:  # step 1: axial equilibrium, deflections frozen
+                    q = q + fe.residual(q) @ H
+                q = q + fe.residual(q) @ M  # steps 2-3: transverse velocity and update
                 if noise is not None:
-                    q[:, slow] += noise[i]
+                    q += noise[i]
             done += k
-        return State(q=q, t=(state.step + n) * dt, step=state.step + n, rng=rng)
+        return State(q=q, t=(state.step + n) * self.dt, step=state.step + n, rng=rng)
 
     def _n_random(self) -> int:
         if not self.noisy:
