@@ -244,3 +244,67 @@ class CondensedForce(ForceEvaluator):
     def fast_dofs(self, g: np.ndarray) -> np.ndarray:
         """Axial-equilibrium values of the fast DOFs for strains ``g`` (B, n_el)."""
         return (self.fF - g @ self.AFD.T) @ self.Minv
+
+
+class TangentAssembler:
+    r"""Batched reduced tangent stiffness ``K_t = P^T (sum_e K_e) P`` for ensemble states.
+
+    The map ``vec(K_e) -> vec(K_t)`` is linear and fixed, so it is precomputed once as the
+    sparse matrix ``Q`` (one column per element-matrix entry); a batch of tangents is then one
+    sparse-dense product.  ``dense`` gives (B, n, n) arrays; :meth:`sparse` gives one CSR
+    matrix per member with a shared sparsity pattern.
+    """
+
+    def __init__(self, model):
+        self.model = model
+        G = model.element_gather.tocsr()
+        n = model.n_red
+        k = 2 * model.node_dofs
+        n_el = model.n_elements
+        nnz = np.diff(G.indptr)
+        m = int(nnz.max()) if len(nnz) else 0
+        R = G.shape[0]
+        cols = np.zeros((R, max(m, 1)), np.int64)
+        vals = np.zeros((R, max(m, 1)))
+        for p in range(m):  # m <= a few: padding of each row's nonzeros
+            has = nnz > p
+            idx = G.indptr[:-1][has] + p
+            cols[has, p] = G.indices[idx]
+            vals[has, p] = G.data[idx]
+        e, i, j = np.meshgrid(np.arange(n_el), np.arange(k), np.arange(k), indexing="ij")
+        ri, rj = (e * k + i).ravel(), (e * k + j).ravel()
+        entry = np.arange(n_el * k * k)
+        rr, cc, vv = [], [], []
+        for p in range(max(m, 1)):
+            for q in range(max(m, 1)):
+                v = vals[ri, p] * vals[rj, q]
+                keep = v != 0
+                rr.append(cols[ri[keep], p] * n + cols[rj[keep], q])
+                cc.append(entry[keep])
+                vv.append(v[keep])
+        Q = sp.csr_matrix(
+            (np.concatenate(vv), (np.concatenate(rr), np.concatenate(cc))),
+            shape=(n * n, n_el * k * k),
+        )
+        self.pattern = np.flatnonzero(np.diff(Q.indptr) > 0)  # flat (row, col) of nonzeros
+        self.Qp = Q[self.pattern].tocsr()
+        self.n = n
+        self.fe = ForceEvaluator(model)
+
+    def element_tangents(self, q: np.ndarray) -> np.ndarray:
+        """Element tangents (B, n_el * k * k) at reduced states ``q`` (B, n)."""
+        Ke = self.model.elements.tangent_stiffness(self.fe.element_dofs(q))
+        return Ke.reshape(q.shape[0], -1)
+
+    def dense(self, q: np.ndarray) -> np.ndarray:
+        """Tangents (B, n, n)."""
+        data = (self.Qp @ self.element_tangents(q).T).T  # (B, nnz)
+        out = np.zeros((q.shape[0], self.n * self.n))
+        out[:, self.pattern] = data
+        return out.reshape(-1, self.n, self.n)
+
+    def sparse(self, q: np.ndarray) -> list[sp.csc_matrix]:
+        """One CSC tangent per member."""
+        data = (self.Qp @ self.element_tangents(q).T).T
+        r, c = np.divmod(self.pattern, self.n)
+        return [sp.csc_matrix((d, (r, c)), shape=(self.n, self.n)) for d in data]

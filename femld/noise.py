@@ -24,7 +24,7 @@ from __future__ import annotations
 import numpy as np
 import scipy.sparse as sp
 
-__all__ = ["noise_generator"]
+__all__ = ["noise_generator", "element_factor_generator"]
 
 
 def noise_generator(model, kind: str | None = None) -> sp.csr_matrix:
@@ -48,11 +48,26 @@ def noise_generator(model, kind: str | None = None) -> sp.csr_matrix:
         blocks = np.concatenate(cols, axis=1)  # (n_el, m_e, 2nd)
     elif kind == "consistent":
         Ce = el.friction(bath.xi, bath.xi_axial if el.nonlinear else 0.0)
-        w, V = np.linalg.eigh(Ce)
-        w = np.clip(w, 0.0, None)
-        blocks = np.sqrt(2.0 * bath.kT) * np.swapaxes(V * np.sqrt(w)[:, None, :], 1, 2)
+        return element_factor_generator(model, Ce, 2.0 * bath.kT)
     else:
         raise ValueError(f"bath.noise = {kind!r}; use 'element' or 'consistent'")
+    return _scatter(model, blocks)
+
+
+def element_factor_generator(model, Me: np.ndarray, scale: float) -> sp.csr_matrix:
+    """``S`` with ``S S^T = scale * P^T (sum_e M_e) P`` from PSD element matrices ``M_e``.
+
+    Each element matrix is factorised by its eigen-decomposition, so the noise is built
+    element by element and stays sparse.
+    """
+    w, V = np.linalg.eigh(Me)
+    w = np.clip(w, 0.0, None)
+    blocks = np.sqrt(scale) * np.swapaxes(V * np.sqrt(w)[:, None, :], 1, 2)
+    return _scatter(model, blocks)
+
+
+def _scatter(model, blocks: np.ndarray) -> sp.csr_matrix:
+    nd2 = 2 * model.node_dofs
     n_el, m_e, _ = blocks.shape
     rows = np.broadcast_to(model.dofmap[:, None, :], (n_el, m_e, nd2)).ravel()
     cols = np.broadcast_to(np.arange(n_el * m_e).reshape(n_el, m_e, 1), (n_el, m_e, nd2)).ravel()

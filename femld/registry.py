@@ -97,6 +97,10 @@ elements = Registry(
 integrators = Registry(
     "integrator",
     "femld.integrators",
-    ("femld.integrators.euler_maruyama", "femld.integrators.finite_axial_drag"),
+    (
+        "femld.integrators.euler_maruyama",
+        "femld.integrators.finite_axial_drag",
+        "femld.integrators.implicit",
+    ),
 )
 observables = Registry("observable", "femld.observables", ("femld.observables",))

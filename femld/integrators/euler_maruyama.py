@@ -225,6 +225,13 @@ class EulerMaruyama(Integrator):
             return 0
         return self._DT.shape[0] if self.dense else self._S.shape[1]
 
+    def step_matrices(self) -> tuple[np.ndarray, np.ndarray | None, np.ndarray | None]:
+        """``(M, b, D)`` of the linear chain ``q' = M q + b + D z`` (dense linear models)."""
+        if self.nonlinear or not self.dense:
+            raise ValueError("step matrices exist for dense linear models only")
+        D = self._DT.T if self.noisy else None
+        return self._MT.T, self._b, D
+
     def stability_limit(self) -> float:
         return self._limit
 

@@ -21,6 +21,7 @@ from ..noise import noise_generator
 __all__ = [
     "stationary_covariance",
     "em_stationary_covariance",
+    "chain_stationary_covariance",
     "stationary_mean",
     "linear_functional_moments",
     "midpoint_w2_exact",
@@ -60,6 +61,21 @@ def em_stationary_covariance(model, dt: float) -> np.ndarray:
     if np.max(np.abs(np.linalg.eigvals(M))) >= 1.0:
         raise ValueError(f"dt = {dt} is beyond the Euler-Maruyama stability limit")
     Sigma = sla.solve_discrete_lyapunov(M, dt * Ci @ Q @ Ci)
+    return 0.5 * (Sigma + Sigma.T)
+
+
+def chain_stationary_covariance(integrator) -> np.ndarray:
+    """Exact stationary covariance of any linear one-step chain ``q' = M q + b + D z``.
+
+    Works for every integrator exposing ``step_matrices()`` (Euler-Maruyama, implicit):
+    ``Sigma = M Sigma M^T + D D^T`` (discrete Lyapunov equation).
+    """
+    M, _, D = integrator.step_matrices()
+    if D is None:
+        return np.zeros_like(M)
+    if np.max(np.abs(np.linalg.eigvals(M))) >= 1.0:
+        raise ValueError("the chain is unstable: no stationary distribution")
+    Sigma = sla.solve_discrete_lyapunov(M, D @ D.T)
     return 0.5 * (Sigma + Sigma.T)
 
 

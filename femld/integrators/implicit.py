@@ -1,0 +1,206 @@
+r"""``implicit``: linearly implicit theta-method, unconditionally stable.
+
+For the overdamped equation ``C q' = r(q) + F`` with ``r = f - grad U`` and ``F`` the random
+load, one step solves (one factorisation with the tangent ``K_t = -dr/dq`` at the old state)
+
+.. math:: (C + \theta\,\Delta t\,K_t(q^j))\,\Delta q = \Delta t\, r(q^j)
+          + \sqrt{\Delta t}\, S z^j, \qquad q^{j+1} = q^j + \Delta q .
+
+Drag-free (fast) axial DOFs of an extensible model with ``xi_axial = 0`` have zero rows in
+``C``; for them the step solves the linearised axial equilibrium
+``K_t[a, :] Delta q = r_a(q^j)`` instead (an index-1 DAE step), so axial equilibrium is
+re-established at every step: the fast-axial limit of the paper, at any ``dt``.  With
+``xi_axial > 0`` every DOF has drag and this is the finite-xi_ax model.
+
+Accuracy: weak order 2 for ``theta = 1/2`` on linear models and order 1 otherwise (the
+linearisation adds an ``O(dt^2)`` local error on nonlinear models, so order 1 there).
+Stability: A-stable for ``theta >= 1/2`` on linear models, no step-size limit.
+
+Stationary statistics on linear models (mode with rate ``lambda``):
+``theta = 1/2`` with ``noise: consistent`` keeps the variance ``kT / lambda`` exactly at any
+``dt``; ``theta = 1`` shrinks it to ``kT / (lambda (1 + lambda dt / 2))``.  The option
+``stationary: exact`` adds the noise covariance ``2 kT (theta - 1/2) K`` (so the total is
+``2 kT (C + (theta - 1/2) dt K) / dt``), which makes the stationary distribution exact for any
+``theta`` (linear models, consistent noise).
+
+Cost: linear models factorise once (dense step matrices up to ``DENSE_MAX`` DOFs, sparse LU
+above); nonlinear models factorise ``C + theta dt K_t`` per ensemble member and step
+(batched dense LU for small models, sparse LU otherwise).
+"""
+
+from __future__ import annotations
+
+from typing import ClassVar
+
+import numpy as np
+import scipy.linalg as sla
+import scipy.sparse as sp
+import scipy.sparse.linalg as spla
+
+from .. import registry
+from ..model import ModelError
+from ..noise import element_factor_generator, noise_generator
+from .base import Integrator, State
+
+__all__ = ["Implicit"]
+
+
+@registry.integrators.register("implicit")
+class Implicit(Integrator):
+    """Linearly implicit theta-method (see module docstring)."""
+
+    name: ClassVar[str] = "implicit"
+    option_names: ClassVar[tuple[str, ...]] = ("theta", "stationary")
+    DENSE_MAX: ClassVar[int] = 400
+    BLOCK_FLOATS: ClassVar[int] = 2_000_000
+
+    def __init__(self, model, dt: float, theta: float = 0.5, stationary: str = "plain"):
+        super().__init__(model, dt, theta=theta, stationary=stationary)
+        if not 0.5 <= float(theta) <= 1.0:
+            raise ModelError(
+                f"integrator.theta = {theta}; the implicit theta-method needs 0.5 <= theta <= 1 "
+                "(0.5: trapezoidal, exact stationary variance; 1: backward Euler)"
+            )
+        if stationary not in ("plain", "exact"):
+            raise ModelError(f"integrator.stationary = {stationary!r}; use 'plain' or 'exact'")
+        self.theta = float(theta)
+        self.stationary = stationary
+        self.noisy = model.bath is not None
+        self.loaded = model.has_loads
+        if stationary == "exact" and self.noisy and model.bath.noise != "consistent":
+            raise ModelError(
+                "integrator.stationary: exact needs model.bath.noise: consistent (the element "
+                "noise of Eq. 8 is not fluctuation-dissipation consistent to begin with)"
+            )
+        self._S = self._noise_matrix() if self.noisy else None
+        self.nonlinear = not model.linear
+        if self.nonlinear:
+            self._setup_nonlinear()
+        else:
+            self._setup_linear()
+
+    # -- set-up ------------------------------------------------------------------------------------
+    def _noise_matrix(self) -> sp.csr_matrix:
+        S = noise_generator(self.model)
+        extra = (self.theta - 0.5) * self.dt
+        if self.stationary == "exact" and extra > 0:
+            el = self.model.elements
+            Ke = el.bending_stiffness() + el.axial_stiffness()
+            SK = element_factor_generator(self.model, Ke, 2.0 * self.model.bath.kT * extra)
+            S = sp.hstack([S, SK]).tocsr()
+        return S
+
+    def _setup_linear(self) -> None:
+        model, dt, th = self.model, self.dt, self.theta
+        n = model.n_red
+        A = (model.C + th * dt * model.K).tocsc()
+        self.dense = n <= self.DENSE_MAX
+        if self.dense:
+            Ai = sla.lu_solve(sla.lu_factor(A.toarray()), np.eye(n))
+            self._MT = (np.eye(n) - dt * Ai @ model.K.toarray()).T.copy()
+            self._b = dt * Ai @ model.f if self.loaded else None
+            if self.noisy:
+                D = np.sqrt(dt) * Ai @ self._S.toarray()
+                cov = D @ D.T
+                self._DT = np.linalg.cholesky(0.5 * (cov + cov.T) + 1e-300 * np.eye(n)).T.copy()
+        else:
+            self._lu = spla.splu(A)
+            self._K = model.K.tocsr()
+        self.n_random = 0 if not self.noisy else (n if self.dense else self._S.shape[1])
+
+    def _setup_nonlinear(self) -> None:
+        from ..assembly import ForceEvaluator, TangentAssembler
+
+        model, th, dt = self.model, self.theta, self.dt
+        n = model.n_red
+        self._fe = ForceEvaluator(model)
+        self._ta = TangentAssembler(model)
+        fast = model.fast_axial
+        # row weights: theta dt on rows with drag, 1 on drag-free axial rows (equilibrium)
+        w = np.full(n, th * dt)
+        rhs_w = np.full(n, dt)
+        w[fast] = 1.0
+        rhs_w[fast] = 1.0
+        self._w, self._rhs_w = w, rhs_w
+        self._C = model.C.toarray() if n <= self.DENSE_MAX else model.C.tocsc()
+        self.dense = n <= self.DENSE_MAX
+        if self.noisy:
+            S = self._S.toarray() if self.dense else self._S
+            self._Sd = np.sqrt(dt) * S
+        self.n_random = 0 if not self.noisy else self._S.shape[1]
+
+    def step_matrices(self) -> tuple[np.ndarray, np.ndarray | None, np.ndarray | None]:
+        """``(M, b, D)`` of the linear chain ``q' = M q + b + D z`` (dense linear models)."""
+        if self.nonlinear or not self.dense:
+            raise ValueError("step matrices exist for dense linear models only")
+        D = self._DT.T if self.noisy else None
+        return self._MT.T, self._b, D
+
+    def stability_limit(self) -> None:
+        return None
+
+    # -- stepping ----------------------------------------------------------------------------------
+    def step(self, state: State) -> State:
+        return self.advance(state, 1)
+
+    def advance(self, state: State, n: int) -> State:
+        if self.nonlinear:
+            return self._advance_nonlinear(state, n)
+        q, rng = state.q, state.rng
+        B = q.shape[0]
+        m = self.n_random
+        block = max(1, self.BLOCK_FLOATS // max(1, B * max(m, q.shape[1])))
+        done = 0
+        while done < n:
+            k = min(block, n - done)
+            if self.dense:
+                add = None
+                if self.noisy:
+                    add = rng.standard_normal((k, B, m)) @ self._DT
+                    if self._b is not None:
+                        add += self._b
+                elif self._b is not None:
+                    add = np.broadcast_to(self._b, (k, B, q.shape[1]))
+                MT = self._MT
+                if add is None:
+                    for _ in range(k):
+                        q = q @ MT
+                else:
+                    for i in range(k):
+                        q = q @ MT + add[i]
+            else:
+                f = self.model.f if self.loaded else None
+                sq = np.sqrt(self.dt)
+                for _ in range(k):
+                    rhs = -(self._K @ q.T)
+                    if f is not None:
+                        rhs += f[:, None]
+                    rhs *= self.dt
+                    if self.noisy:
+                        rhs += sq * (self._S @ rng.standard_normal((B, m)).T)
+                    q = q + self._lu.solve(rhs).T
+            done += k
+        return State(q=q, t=(state.step + n) * self.dt, step=state.step + n, rng=rng)
+
+    def _advance_nonlinear(self, state: State, n: int) -> State:
+        q, rng = state.q, state.rng
+        B = q.shape[0]
+        w, rw = self._w, self._rhs_w
+        for _ in range(n):
+            rhs = self._fe.residual(q) * rw
+            if self.noisy:
+                z = rng.standard_normal((B, self.n_random))
+                rhs += z @ self._Sd.T if self.dense else (self._Sd @ z.T).T
+            if self.dense:
+                A = self._C + w[:, None] * self._ta.dense(q)
+                dq = np.linalg.solve(A, rhs[..., None])[..., 0]
+            else:
+                Ws = sp.diags(w)
+                dq = np.stack(
+                    [
+                        spla.spsolve((self._C + Ws @ Kb).tocsc(), rhs[b])
+                        for b, Kb in enumerate(self._ta.sparse(q))
+                    ]
+                )
+            q = q + dq
+        return State(q=q, t=(state.step + n) * self.dt, step=state.step + n, rng=rng)
