@@ -37,7 +37,6 @@ def noise_generator(model, kind: str | None = None) -> sp.csr_matrix:
         raise ValueError("the model has no bath: there is no thermal noise to generate")
     kind = kind or bath.noise
     el = model.elements
-    nd2 = 2 * model.node_dofs
     if kind == "element":
         g = el.uniform_transverse_unit_loads()  # (n_el, ntr, 2nd)
         amp = np.sqrt(2.0 * bath.xi * bath.kT / el.length)
