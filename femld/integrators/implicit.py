@@ -122,12 +122,32 @@ class Implicit(Integrator):
         w[fast] = 1.0
         rhs_w[fast] = 1.0
         self._w, self._rhs_w = w, rhs_w
+        # U is quadratic in the drag-free axial DOFs with a constant Hessian, so after each
+        # step one solve restores axial equilibrium exactly (the linearised step leaves an
+        # O(|ds|^2) strain error that would otherwise bias the axial force by EA |ds|^2)
         self._C = model.C.toarray() if n <= self.DENSE_MAX else model.C.tocsc()
         self.dense = n <= self.DENSE_MAX
+        self._fast = fast
+        self._Pfast = self._fast_lu = None
+        if len(fast):
+            K0 = self._ta.sparse(np.zeros((1, n)))[0].tocsc()[fast][:, fast]
+            if self.dense:
+                Pf = np.zeros((n, n))
+                Pf[np.ix_(fast, fast)] = np.linalg.inv(K0.toarray())
+                self._Pfast = Pf
+            else:
+                self._fast_lu = spla.splu(K0.tocsc())
+        if self.stationary == "exact" and th > 0.5:
+            raise ModelError(
+                "integrator.stationary: exact is defined for linear models (no material.EA); "
+                "on the nonlinear model use theta: 0.5 or stationary: plain"
+            )
         if self.noisy:
             S = self._S.toarray() if self.dense else self._S
             self._Sd = np.sqrt(dt) * S
-        self.n_random = 0 if not self.noisy else self._S.shape[1]
+            self.n_random = self._S.shape[1]
+        else:
+            self.n_random = 0
 
     def step_matrices(self) -> tuple[np.ndarray, np.ndarray | None, np.ndarray | None]:
         """``(M, b, D)`` of the linear chain ``q' = M q + b + D z`` (dense linear models)."""
@@ -188,11 +208,12 @@ class Implicit(Integrator):
         w, rw = self._w, self._rhs_w
         for _ in range(n):
             rhs = self._fe.residual(q) * rw
+            Kt = self._ta.dense(q) if self.dense else None
             if self.noisy:
                 z = rng.standard_normal((B, self.n_random))
                 rhs += z @ self._Sd.T if self.dense else (self._Sd @ z.T).T
             if self.dense:
-                A = self._C + w[:, None] * self._ta.dense(q)
+                A = self._C + w[:, None] * Kt
                 dq = np.linalg.solve(A, rhs[..., None])[..., 0]
             else:
                 Ws = sp.diags(w)
@@ -203,4 +224,8 @@ class Implicit(Integrator):
                     ]
                 )
             q = q + dq
+            if self._Pfast is not None:
+                q = q + self._fe.residual(q) @ self._Pfast
+            elif self._fast_lu is not None:
+                q[:, self._fast] += self._fast_lu.solve(self._fe.residual(q)[:, self._fast].T).T
         return State(q=q, t=(state.step + n) * self.dt, step=state.step + n, rng=rng)
