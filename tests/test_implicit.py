@@ -59,8 +59,9 @@ def test_exact_stationary_noise_option_for_any_theta(theta, dt_tau):
 
 def test_trapezoidal_large_step_simulation_hits_fig3_value():
     """dt = tau_1 (1.3e5 x the explicit limit): <w(L/2)^2> within 3 SE of kT L^3/48EI."""
-    sc = implicit_scene(TAU1, n=10, t_end=300 * TAU1, burn_in=10 * TAU1, ensemble=128,
-                        sample_every=1, seed=4)
+    sc = implicit_scene(
+        TAU1, n=10, t_end=300 * TAU1, burn_in=10 * TAU1, ensemble=128, sample_every=1, seed=4
+    )
     res = femld.run_scene(sc)
     o = res.summary["observables"]["midpoint_w2"]
     exact = 1 / 4800
@@ -119,8 +120,9 @@ def test_nonlinear_relaxation_at_large_dt_reaches_buckled_static_state(dim, thet
 
 @pytest.mark.parametrize("dt_tau", [1e-12, 1e-3, 1.0, 10.0])
 def test_nonlinear_thermal_run_stays_finite_and_axially_equilibrated(dt_tau):
-    sc = compressed(3.0, n=6, dt=dt_tau * TAU1, t_end=40 * dt_tau * TAU1, ensemble=8,
-                    noise="consistent")
+    sc = compressed(
+        3.0, n=6, dt=dt_tau * TAU1, t_end=40 * dt_tau * TAU1, ensemble=8, noise="consistent"
+    )
     model, integ = integrator_of(sc)
     st = integ.advance(State.initial(model, 8, 1), 40)
     assert np.all(np.isfinite(st.q))

@@ -6,7 +6,9 @@ load, one step solves (one factorisation with the tangent ``K_t = -dr/dq`` at th
 .. math:: (C + \theta\,\Delta t\,K_t(q^j))\,\Delta q = \Delta t\, r(q^j)
           + \sqrt{\Delta t}\, S z^j, \qquad q^{j+1} = q^j + \Delta q .
 
-Drag-free (fast) axial DOFs of an extensible model with ``xi_axial = 0`` have zero rows in
+On an extensible model the axial DOFs always take the backward-Euler weight (``theta = 1``):
+they are the stiffest modes and the trapezoidal rule would not damp them.  Drag-free (fast)
+axial DOFs of an extensible model with ``xi_axial = 0`` have zero rows in
 ``C``; for them the step solves the linearised axial equilibrium
 ``K_t[a, :] Delta q = r_a(q^j)`` instead (an index-1 DAE step), so axial equilibrium is
 re-established at every step: the fast-axial limit of the paper, at any ``dt``.  With
@@ -101,12 +103,16 @@ class Implicit(Integrator):
             self._b = dt * Ai @ model.f if self.loaded else None
             if self.noisy:
                 D = np.sqrt(dt) * Ai @ self._S.toarray()
-                cov = D @ D.T
-                self._DT = np.linalg.cholesky(0.5 * (cov + cov.T) + 1e-300 * np.eye(n)).T.copy()
+                if D.shape[1] > n:  # compress: n normals per step instead of m > n
+                    cov = D @ D.T
+                    D = np.linalg.cholesky(0.5 * (cov + cov.T))
+                self._DT = D.T.copy()
         else:
             self._lu = spla.splu(A)
             self._K = model.K.tocsr()
-        self.n_random = 0 if not self.noisy else (n if self.dense else self._S.shape[1])
+        self.n_random = (
+            0 if not self.noisy else (self._DT.shape[0] if self.dense else self._S.shape[1])
+        )
 
     def _setup_nonlinear(self) -> None:
         from ..assembly import ForceEvaluator, TangentAssembler
@@ -116,16 +122,35 @@ class Implicit(Integrator):
         self._fe = ForceEvaluator(model)
         self._ta = TangentAssembler(model)
         fast = model.fast_axial
-        # row weights: theta dt on rows with drag, 1 on drag-free axial rows (equilibrium)
+        if len(fast) == 0 and len(model.axial_dofs):
+            # finite axial drag whose relaxation time xi_ax dx^2 / (4 EA) is below 1e-3 dt:
+            # the axial motion is instantaneous on the scale of the step, so it is solved as
+            # equilibrium (the fast-axial limit), exactly as for xi_axial = 0
+            el = model.elements
+            tau_ax = (model.bath.xi_axial if model.bath else 0.0) * np.min(
+                el.length**2 / (4.0 * el.EA)
+            )
+            if tau_ax < 1e-3 * dt:
+                fast = model.axial_dofs
+        self.algebraic_axial = fast
+        # row weights: theta dt on rows with drag, 1 on drag-free axial rows (equilibrium).
+        # Axial rows with drag use backward Euler (weight dt): the axial modes are the
+        # stiffest of the model (rate ~ EA / (xi_axial dx^2)) and the trapezoidal rule would
+        # leave them undamped (amplification -> -1), which the von Karman coupling turns into
+        # an instability; their equilibrium mean is unaffected.
         w = np.full(n, th * dt)
         rhs_w = np.full(n, dt)
+        w[model.axial_dofs] = dt
         w[fast] = 1.0
         rhs_w[fast] = 1.0
         self._w, self._rhs_w = w, rhs_w
         # U is quadratic in the drag-free axial DOFs with a constant Hessian, so after each
         # step one solve restores axial equilibrium exactly (the linearised step leaves an
         # O(|ds|^2) strain error that would otherwise bias the axial force by EA |ds|^2)
-        self._C = model.C.toarray() if n <= self.DENSE_MAX else model.C.tocsc()
+        C = model.C.tolil(copy=True)
+        if len(fast):
+            C[fast, :] = 0.0  # algebraic rows (no effect when xi_axial = 0)
+        self._C = C.toarray() if n <= self.DENSE_MAX else C.tocsc()
         self.dense = n <= self.DENSE_MAX
         self._fast = fast
         self._Pfast = self._fast_lu = None
@@ -143,7 +168,10 @@ class Implicit(Integrator):
                 "on the nonlinear model use theta: 0.5 or stationary: plain"
             )
         if self.noisy:
-            S = self._S.toarray() if self.dense else self._S
+            S = self._S.tolil(copy=True)
+            if len(fast):
+                S[fast, :] = 0.0  # no random load on equilibrium rows
+            S = S.toarray() if self.dense else S.tocsr()
             self._Sd = np.sqrt(dt) * S
             self.n_random = self._S.shape[1]
         else:
