@@ -75,7 +75,7 @@ def explicit_dt(d, frac=0.4):
 
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--quick", action="store_true", help="coarse mesh, few points (~1 min)")
+    ap.add_argument("--quick", action="store_true", help="few points, short runs (~1.5 min)")
     ap.add_argument("--smoke", action="store_true", help="seconds-long runs (tests only)")
     ap.add_argument("--noise", default="consistent", choices=["consistent", "element"])
     ap.add_argument("--out", default="figures/fig4_buckling.png")
@@ -90,7 +90,7 @@ def main(argv=None):
     elif args.quick:
         n, ratios, t_end, B = 4, [0.0, 1.0, 2.0, 3.0, 5.0, 10.0], 12 * TAU1, 16
     else:
-        n, ratios, t_end, B = 6, [0.0, 0.5, 1.0, 1.5, 2.0, 3.0, 4.0, 6.0, 8.0, 10.0], 25 * TAU1, 32
+        n, ratios, t_end, B = 4, [0.0, 0.5, 1.0, 1.5, 2.0, 3.0, 4.0, 6.0, 8.0, 10.0], 20 * TAU1, 32
     burn_in = min(4 * TAU1, 0.5 * t_end)
     t0 = time.perf_counter()
     table = []

@@ -12,7 +12,7 @@ from .model import ModelError
 from .observables import compile_observables, evaluate
 from .scene import IntegratorSpec, ObservableSpec, RunSpec, Scene
 
-__all__ = ["build_integrator", "run_scene", "solve_scene", "validate_scene"]
+__all__ = ["auto_dt", "build_integrator", "run_scene", "solve_scene", "validate_scene"]
 
 
 def build_integrator(model, spec: IntegratorSpec):
@@ -30,6 +30,17 @@ def _require(scene: Scene, what: str):
         }[what]
         raise ModelError(f"the scene has no '{what}' section; add e.g. `{example}`")
     return val
+
+
+def auto_dt(scene: Scene, model=None, accuracy: float = 0.01) -> Scene:
+    """The scene with ``integrator.dt`` replaced by :func:`femld.timestep.recommend_dt`."""
+    from .timestep import recommend_dt
+
+    model = scene.compile() if model is None else model
+    spec = _require(scene, "integrator")
+    theta = float(spec.options.get("theta", 0.5))
+    dt, _ = recommend_dt(model, spec.type, accuracy, theta)
+    return scene.model_copy(update={"integrator": spec.model_copy(update={"dt": dt})})
 
 
 def run_scene(scene: Scene, progress: bool = False, model=None):
@@ -78,6 +89,21 @@ def validate_scene(scene: Scene) -> list[str]:
     compile_observables(model, [o if isinstance(o, ObservableSpec) else o for o in scene.observe])
     if scene.observe:
         lines.append("observables: " + ", ".join(o.key for o in scene.observe))
+    from .timestep import recommend_dt, time_scales
+
+    if model.n_red <= 3000:
+        ts = time_scales(model)
+        lines.append(
+            f"time scales: tau_1 = {ts.tau_1:.6g} (slowest mode), explicit stability limit "
+            f"2/lambda_max = {ts.explicit_limit:.6g} = {ts.explicit_limit / ts.tau_1:.3g} tau_1"
+        )
+        for name, th in (("euler-maruyama", 0.5), ("implicit", 0.5), ("implicit", 1.0)):
+            dt, rule = recommend_dt(model, name, 0.01, th, scales=ts)
+            label = name if name != "implicit" else f"implicit theta={th:g}"
+            lines.append(
+                f"recommended dt for 1 % accuracy, {label}: {dt:.3g} ({dt / ts.tau_1:.3g} "
+                f"tau_1; {rule})"
+            )
     if scene.integrator is not None:
         integ = build_integrator(model, scene.integrator)
         lines += integ.describe()

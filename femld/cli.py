@@ -72,6 +72,21 @@ def cmd_run(args) -> int:
     from .simulation import NonFiniteError
 
     scene = _load(args.scene)
+    if args.dt is not None:
+        from .api import auto_dt
+
+        if args.dt == "auto":
+            scene = auto_dt(scene, accuracy=args.accuracy)
+        else:
+            try:
+                dt = float(args.dt)
+            except ValueError:
+                raise SceneError(f"--dt {args.dt!r}: give a number or 'auto'") from None
+            d = scene.to_dict()
+            d.setdefault("integrator", {"type": "euler-maruyama"})["dt"] = dt
+            scene = Scene.model_validate(d)
+        if not args.quiet:
+            print(f"dt = {scene.integrator.dt:.6g} ({scene.integrator.type})")
     try:
         res = run_scene(scene, progress=not args.quiet)
     except NonFiniteError as e:
@@ -118,6 +133,8 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("scene")
     r.add_argument("--out", required=True, help="output directory")
     r.add_argument("--quiet", action="store_true", help="no progress bar, no printout")
+    r.add_argument("--dt", default=None, help="time step, or 'auto' for the recommended one")
+    r.add_argument("--accuracy", type=float, default=0.01, help="target of --dt auto")
     r.set_defaults(fn=cmd_run)
     s = sub.add_parser("solve", help="static equilibrium at zero temperature")
     s.add_argument("scene")

@@ -26,6 +26,7 @@ import numpy as np
 from . import __version__
 from .integrators.base import Integrator, State
 from .observables import compile_observables, evaluate
+from .reporters.base import Snapshot
 from .scene import ObservableSpec, RunSpec
 
 __all__ = ["Simulation", "Result", "NonFiniteError", "summarize"]
@@ -142,8 +143,17 @@ class Simulation:
     #: state finiteness is checked at least every this many steps
     CHECK_EVERY = 1000
 
-    def __init__(self, model, integrator: Integrator, run: RunSpec, observe=(), progress=False):
+    def __init__(
+        self,
+        model,
+        integrator: Integrator,
+        run: RunSpec,
+        observe=(),
+        progress=False,
+        reporters=(),
+    ):
         self.model = model
+        self.reporters = list(reporters)
         self.integrator = integrator
         self.run_spec = run
         specs = [ObservableSpec(name=o) if isinstance(o, str) else o for o in observe]
@@ -164,13 +174,6 @@ class Simulation:
         bar = _Progress(self.n_steps, self.progress)
         t0 = time.perf_counter()
 
-        def record(st: State) -> None:
-            x = model.full(st.q)
-            for k, v in evaluate(model, self.observables, x).items():
-                samples[k].append(v)
-            times.append(st.t)
-            steps.append(st.step)
-
         def result(st: State) -> Result:
             r = Result(
                 times=np.asarray(times),
@@ -181,25 +184,56 @@ class Simulation:
             r.summary = self._summary(r, time.perf_counter() - t0)
             return r
 
-        if state.step % every == 0:
-            record(state)
-        while state.step < self.n_steps:
-            nxt_sample = (state.step // every + 1) * every
-            target = min(nxt_sample, self.n_steps, state.step + self.CHECK_EVERY)
-            new = integ.advance(state, target - state.step)
-            if not np.all(np.isfinite(new.q)):
-                bad = np.argwhere(~np.isfinite(new.q))[0]
-                raise NonFiniteError(
-                    f"the state became non-finite between step {state.step} (t = {state.t:.6g})"
-                    f" and step {new.step} (t = {new.t:.6g}), ensemble member {bad[0]}, "
-                    f"{model.describe_dof(int(bad[1]))}; {len(times)} samples recorded before "
-                    "that are kept",
-                    result(state),
-                )
-            state = new
-            if state.step % every == 0:
-                record(state)
-            bar.update(state.step)
+        reps = self.reporters
+
+        def gather(st: State) -> None:
+            """One snapshot per step for everything due: samples and reporters."""
+            due = [r for r in reps if r.wants(st.step, self.n_steps)]
+            sample = st.step % every == 0
+            if not (due or sample):
+                return
+            x = model.full(st.q)
+            vals = evaluate(model, self.observables, x)
+            if sample:
+                for k, v in vals.items():
+                    samples[k].append(v)
+                times.append(st.t)
+                steps.append(st.step)
+            if due:
+                snap = Snapshot(step=st.step, t=st.t, q=st.q, x=x, observables=vals)
+                for r in due:
+                    r.report(self, snap)
+
+        error: BaseException | None = None
+        try:
+            for r in reps:
+                r.start(self, state)
+            gather(state)
+            while state.step < self.n_steps:
+                nxt_sample = (state.step // every + 1) * every
+                target = min(nxt_sample, self.n_steps, state.step + self.CHECK_EVERY)
+                for r in reps:
+                    target = min(target, r.next_step(state.step, self.n_steps))
+                new = integ.advance(state, target - state.step)
+                if not np.all(np.isfinite(new.q)):
+                    bad = np.argwhere(~np.isfinite(new.q))[0]
+                    raise NonFiniteError(
+                        f"the state became non-finite between step {state.step} "
+                        f"(t = {state.t:.6g}) and step {new.step} (t = {new.t:.6g}), ensemble "
+                        f"member {bad[0]}, {model.describe_dof(int(bad[1]))}; {len(times)} "
+                        "samples recorded before that are kept",
+                        result(state),
+                    )
+                state = new
+                gather(state)
+                bar.update(state.step)
+        except BaseException as e:
+            error = e
+            raise
+        finally:
+            self.final_state = state
+            for r in reps:
+                r.close(self, state, error)
         return result(state)
 
     def _summary(self, r: Result, wall: float) -> dict[str, Any]:

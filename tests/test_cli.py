@@ -100,3 +100,34 @@ def test_nonfinite_run_stops_with_step_and_keeps_samples(tmp_path, monkeypatch):
         femld.run_scene(sc)
     assert "filament 'f1' node" in str(e.value)
     assert len(e.value.result.times) == 5
+
+
+def test_validate_reports_time_scales_and_recommendations(tmp_path, capsys):
+    d = filament_scene(n=10, dt=4e-10, t_end=5e-4, ensemble=4)
+    assert main(["validate", write(tmp_path, d)]) == 0
+    out = capsys.readouterr().out
+    assert "tau_1 = 0.000102658" in out
+    assert "recommended dt for 1 % accuracy, implicit theta=0.5: 3.56e-05" in out
+
+
+def test_run_dt_auto_uses_recommendation(tmp_path, capsys):
+    d = filament_scene(
+        n=4,
+        dt=1e-9,
+        t_end=3e-5,
+        ensemble=2,
+        sample_every=10,
+        integrator="implicit",
+        noise="consistent",
+    )
+    code = main(["run", write(tmp_path, d), "--out", str(tmp_path / "o"), "--dt", "auto"])
+    assert code == 0
+    out = capsys.readouterr().out
+    import femld
+    from femld.timestep import recommend_dt
+
+    model = femld.Scene.model_validate(d).compile()
+    dt, _ = recommend_dt(model, "implicit", 0.01, 0.5)
+    assert f"dt = {dt:.6g} (implicit)" in out
+    s = json.loads((tmp_path / "o" / "summary.json").read_text())
+    assert s["dt"] == pytest.approx(dt)

@@ -32,3 +32,43 @@ def test_example_scene_validates():
     from femld.cli import main
 
     assert main(["validate", str(ROOT / "examples" / "fig3_single_filament.yaml")]) == 0
+
+
+def run_script(*args, timeout=600):
+    p = subprocess.run(
+        [sys.executable, *map(str, args)], capture_output=True, text=True, timeout=timeout
+    )
+    assert p.returncode == 0, p.stderr
+    return p.stdout
+
+
+def test_fig4_example_smoke(tmp_path):
+    out = tmp_path / "fig4.png"
+    text = run_script(ROOT / "examples" / "fig4_buckling.py", "--smoke", "--out", out)
+    assert out.stat().st_size > 10_000 and (tmp_path / "fig4.json").exists()
+    assert "3D eps/eps_c0 =  3.00" in text
+
+
+def test_figA5_example_smoke(tmp_path):
+    out = tmp_path / "a5.png"
+    text = run_script(ROOT / "examples" / "figA5_axial_drag.py", "--smoke", "--out", out)
+    assert out.stat().st_size > 10_000 and "xi_ax/xi = 0.5" in text
+
+
+def test_accuracy_vs_cost_quick_mode(tmp_path):
+    """The accuracy study runs in CI in its quick mode and confirms a +/-1 % setting."""
+    csv_path = tmp_path / "acc.csv"
+    text = run_script(
+        ROOT / "benchmarks" / "accuracy_vs_cost.py",
+        "--quick",
+        "--csv",
+        csv_path,
+        "--plot",
+        tmp_path / "acc.png",
+    )
+    assert "confirmed: implicit theta=0.5" in text
+    import csv
+
+    rows = list(csv.DictReader(csv_path.open()))
+    confirm = [r for r in rows if r["label"].endswith("(confirm)")][0]
+    assert float(confirm["err95_rel"]) < 0.0125  # 1 % target, measured with its own SE

@@ -1,0 +1,96 @@
+r"""Time-step choice: relaxation times, stability limits and a recommended ``dt`` per integrator.
+
+The rules target a relative accuracy ``acc`` on the slowest mode (rate ``lambda_1 = 1/tau_1``),
+which dominates the filament observables (98.6 % of ``<w(L/2)^2>`` for a hinged filament):
+
+``euler-maruyama``, ``finite-axial-drag``
+    stationary variance of a mode is biased by ``1/(1 - lambda dt/2)``: ``dt <= 2 acc/lambda_1``,
+    and never above half the stability limit ``2/lambda_max``.
+``implicit``, ``theta = 1/2`` (linear)
+    the variance is exact at any ``dt`` (consistent noise); the decay rate per step errs by
+    ``(lambda dt)^2 / 12``: ``dt <= sqrt(12 acc) / lambda_1``.
+``implicit``, ``theta > 1/2`` (linear)
+    variance bias ``(theta - 1/2) lambda dt`` (removed by ``stationary: exact``) and rate error of
+    the same order: ``dt <= acc / ((theta - 1/2) lambda_1)``, and ``2 acc / lambda_1`` at most.
+``implicit`` on an extensible model
+    the equilibrium bias is set by the stiff stretching coupling, not by ``lambda_1``; the
+    accuracy study (``benchmarks/accuracy_vs_cost.py``) measured about 2 % on ``<F>`` at the
+    explicit limit, so the recommendation is the explicit one.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import scipy.linalg as sla
+
+__all__ = ["TimeScales", "time_scales", "recommend_dt"]
+
+
+@dataclass(frozen=True)
+class TimeScales:
+    """Slowest relaxation time ``tau_1 = 1/lambda_min`` and the explicit limit ``2/lambda_max``
+    of the model linearised at its initial (axially equilibrated) state."""
+
+    tau_1: float
+    lambda_min: float
+    lambda_max: float
+
+    @property
+    def explicit_limit(self) -> float:
+        return 2.0 / self.lambda_max
+
+
+def _pencil(model):
+    from .assembly import ForceEvaluator, tangent_stiffness
+
+    n = model.n_red
+    C = model.C.toarray()
+    if model.linear:
+        return model.K.toarray(), C
+    fast = model.fast_axial
+    slow = np.setdiff1d(np.arange(n), fast)
+    q0 = np.zeros((1, n))
+    K0 = tangent_stiffness(model, q0[0]).toarray()
+    if len(fast):
+        Kff = K0[np.ix_(fast, fast)]
+        q0[:, fast] += np.linalg.solve(Kff, ForceEvaluator(model).residual(q0)[:, fast].T).T
+        K0 = tangent_stiffness(model, q0[0]).toarray()
+        K = K0[np.ix_(slow, slow)] - K0[np.ix_(slow, fast)] @ np.linalg.solve(
+            K0[np.ix_(fast, fast)], K0[np.ix_(fast, slow)]
+        )
+        return K, C[np.ix_(slow, slow)]
+    return K0, C
+
+
+def time_scales(model) -> TimeScales:
+    """Extreme rates of ``K v = lambda C v`` (dense; for models up to a few thousand DOFs)."""
+    K, C = _pencil(model)
+    lam = sla.eigh(K, C, eigvals_only=True)
+    pos = lam[lam > 0]
+    lmin = float(pos.min()) if len(pos) else float("nan")
+    return TimeScales(tau_1=1.0 / lmin, lambda_min=lmin, lambda_max=float(lam.max()))
+
+
+def recommend_dt(
+    model,
+    integrator: str,
+    accuracy: float = 0.01,
+    theta: float = 0.5,
+    scales: TimeScales | None = None,
+) -> tuple[float, str]:
+    """Recommended ``dt`` and the rule that set it (see module docstring)."""
+    ts = scales or time_scales(model)
+    l1 = ts.lambda_min
+    explicit = min(2 * accuracy / l1, 0.5 * ts.explicit_limit)
+    if integrator in ("euler-maruyama", "finite-axial-drag"):
+        rule = "half the stability limit" if explicit < 2 * accuracy / l1 else "variance bias"
+        return explicit, rule
+    if integrator == "implicit":
+        if not model.linear:
+            return explicit, "explicit rule (nonlinear bias set by the stretching coupling)"
+        if theta == 0.5:
+            return float(np.sqrt(12 * accuracy) / l1), "slowest-mode decay rate (theta = 1/2)"
+        return min(accuracy / ((theta - 0.5) * l1), 2 * accuracy / l1), "theta bias"
+    raise ValueError(f"no time-step rule for integrator {integrator!r}")
