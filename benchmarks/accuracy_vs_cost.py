@@ -64,9 +64,11 @@ def filament(n, noise, integrator, dt, theta=0.5, B=64, t_end=1.0, EA=None):
     return d
 
 
-def linear_point(label, n, noise, integrator, dt, theta, B, t_sim, seed=1):
+def linear_point(label, n, noise, integrator, dt, theta, B, t_sim, seed=1, stationary="plain"):
     """One measured point of part A (run started from the chain's stationary distribution)."""
     d = filament(n, noise, integrator, dt, theta, B, t_sim)
+    if integrator == "implicit":
+        d["integrator"]["stationary"] = stationary
     sc = femld.Scene.model_validate(d)
     model = sc.compile()
     integ = build_integrator(model, sc.integrator)

@@ -20,6 +20,7 @@ import time
 
 import femld
 from femld.api import build_integrator
+from femld.timestep import time_scales
 
 
 def scene(
@@ -79,8 +80,9 @@ def measure(
 ) -> dict:
     sc = scene(n, B, integrator=integrator, dim=dim, EA=EA)
     model = sc.compile()
-    probe = build_integrator(model, sc.integrator.model_copy(update={"dt": 1e-30}))
-    dt = frac * probe.stability_limit()
+    ts = time_scales(model)
+    # explicit schemes at frac x their limit; the implicit one at 0.1 tau_1
+    dt = frac * ts.explicit_limit if integrator != "implicit" else 0.1 * ts.tau_1
     spec = sc.integrator.model_copy(update={"dt": dt})
     integ = build_integrator(model, spec)
     per = time_steps(integ, model, B, budget)
@@ -106,12 +108,15 @@ def main(argv=None):
         f"{'integrator':16s} {'path':11s} {'dim':>3s} {'n':>6s} {'B':>6s} {'us/step':>12s} "
         f"{'element-steps/s':>16s} {'vs linear':>9s}"
     )
-    cases = [(2, None, n, B) for n in (10, 100, 1000) for B in (1, 64, 1024)]
-    cases += [(d, 1e6, n, B) for d in (2, 3) for n in (10, 100) for B in (1, 1024)]
+    em = "euler-maruyama"
+    cases = [(em, 2, None, n, B) for n in (10, 100, 1000) for B in (1, 64, 1024)]
+    cases += [(em, d, 1e6, n, B) for d in (2, 3) for n in (10, 100) for B in (1, 1024)]
+    cases += [("implicit", 2, None, n, B) for n in (10, 100, 1000) for B in (1, 1024)]
+    cases += [("implicit", d, 1e6, 10, B) for d in (2, 3) for B in (1, 64)]
     linear = {}
-    for dim, EA, n, B in cases:
-        r = measure(n, B, args.budget, dim=dim, EA=EA)
-        if EA is None:
+    for integ, dim, EA, n, B in cases:
+        r = measure(n, B, args.budget, integrator=integ, dim=dim, EA=EA)
+        if EA is None and integ == em:
             linear[(n, B)] = r["us_per_step"]
         r["ratio_to_linear"] = r["us_per_step"] / linear[(n, B)]
         rows.append(r)
@@ -133,7 +138,11 @@ def main(argv=None):
 
         fig, ax = plt.subplots(figsize=(5.5, 4))
         for B in (1, 64, 1024):
-            sel = [r for r in rows if r["ensemble"] == B and r["path"] == "linear"]
+            sel = [
+                r
+                for r in rows
+                if r["ensemble"] == B and r["path"] == "linear" and r["integrator"] == em
+            ]
             ax.loglog(
                 [r["n_elements"] for r in sel],
                 [r["element_steps_per_s"] for r in sel],
@@ -143,7 +152,7 @@ def main(argv=None):
         ax.axhline(5e6, color="k", ls=":", lw=0.8)
         ax.set_xlabel("elements n")
         ax.set_ylabel("element-steps / s")
-        ax.set_title("Euler-Maruyama step throughput")
+        ax.set_title("Euler-Maruyama step throughput (linear path)")
         ax.legend()
         fig.tight_layout()
         fig.savefig(args.plot, dpi=120)

@@ -69,8 +69,9 @@ def buckling_scene(ratio, dim, n, noise, dt, t_end, burn_in, ensemble, seed, xi_
 
 def explicit_dt(d, frac=0.4):
     """``frac`` of the explicit stability limit of a scene dict."""
-    sc = femld.Scene.model_validate({**d, "integrator": {**d["integrator"], "dt": 1e-30}})
-    return frac * femld.build_integrator(sc.compile(), sc.integrator).stability_limit()
+    from femld.timestep import time_scales
+
+    return frac * time_scales(femld.Scene.model_validate(d).compile()).explicit_limit
 
 
 def main(argv=None):
