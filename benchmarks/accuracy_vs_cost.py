@@ -4,9 +4,11 @@ Part A, the Fig. 3 quantity <w(L/2)^2> (hinged, EI/(kT L) = 100, linear path).  
 point the bias is computed exactly (the stationary covariance of the actual one-step chain,
 discrete Lyapunov equation, minus the continuum value kT L^3 / 48 EI) and the statistical error
 is measured (standard error over the ensemble members of a run started in equilibrium).  The
-95 % error is |bias| + 1.96 SE.  The time for +/-1 % (95 %) is extrapolated from the measured
-wall time with SE ~ 1/sqrt(run time): ``t_1% = t_run (1.96 SE / (1 % - |bias|))^2``, and the best
-setting is then run for real to confirm it.
+95 % error is |bias| + 1.96 SE.  The time for +/-1 % (95 %) is the measured wall time per step
+times the number of steps needed, from the exact asymptotic variance of the chain's time
+average, ``sigma^2 = sum_k Cov(w^2_0, w^2_k)`` (Gaussian chain: ``2 sum_k (a^T M^k Sigma a)^2``,
+summed in closed form over the eigenvalues of M): ``N B = (1.96 / (1 % - |bias|))^2 sigma^2 /
+<w^2>^2``.  The best setting is then run for real to confirm it.
 
 Part B, the Fig. 4 quantity <F> at eps / eps_c0 = 3 (extensible, EA L/kT = 1e6, fast axial):
 bias against the exact discrete mode-sum theory of the same mesh, measured (with its SE).
@@ -64,6 +66,23 @@ def filament(n, noise, integrator, dt, theta=0.5, B=64, t_end=1.0, EA=None):
     return d
 
 
+def asymptotic_variance(model, integ) -> float:
+    """``sum_{k=-inf}^{inf} Cov(w^2_0, w^2_k)`` per step for the linear chain (Gaussian)."""
+    from femld.observables import midpoint_selectors
+
+    M, _, _ = integ.step_matrices()
+    Sigma = chain_stationary_covariance(integ)
+    a = model.P.T @ midpoint_selectors(model)[0]
+    lam, V = np.linalg.eig(M)
+    alpha = a @ V
+    beta = np.linalg.solve(V, Sigma @ a)
+    g = alpha * beta  # c_k = sum_i g_i lam_i^k
+    LL = np.outer(lam, lam)
+    s_pos = np.sum(np.outer(g, g) * LL / (1.0 - LL))  # sum_{k >= 1} c_k^2
+    c0 = a @ Sigma @ a
+    return float(np.real(2 * c0**2 + 4 * s_pos))
+
+
 def linear_point(label, n, noise, integrator, dt, theta, B, t_sim, seed=1, stationary="plain"):
     """One measured point of part A (run started from the chain's stationary distribution)."""
     d = filament(n, noise, integrator, dt, theta, B, t_sim)
@@ -88,7 +107,12 @@ def linear_point(label, n, noise, integrator, dt, theta, B, t_sim, seed=1, stati
     bias = exact_chain / W2 - 1.0
     rel_sem = o["sem"] / W2
     err95 = abs(bias) + 1.96 * rel_sem
-    t_target = wall * (1.96 * rel_sem / (TARGET - abs(bias))) ** 2 if abs(bias) < TARGET else np.inf
+    var_asym = asymptotic_variance(model, integ) / exact_chain**2
+    if abs(bias) < TARGET:
+        member_steps = (1.96 / (TARGET - abs(bias))) ** 2 * var_asym
+        t_target = wall / (n_steps * B) * member_steps
+    else:
+        t_target = np.inf
     return {
         "part": "A",
         "label": label,
@@ -106,6 +130,9 @@ def linear_point(label, n, noise, integrator, dt, theta, B, t_sim, seed=1, stati
         "err95_rel": err95,
         "z_vs_chain": (o["mean"] - exact_chain) / o["sem"],
         "t_for_1pct_s": t_target,
+        # SE predicted for a run of this length that is much longer than the correlation time
+        # (a run shorter than tau_1 has SE ~ sqrt(2 / B) instead)
+        "sem_rel_predicted": float(np.sqrt(var_asym / (n_steps * B))),
     }
 
 
@@ -113,24 +140,31 @@ def part_a(quick: bool) -> list[dict]:
     rows = []
     meshes = (4, 10) if quick else (4, 10, 20, 40)
     ens = (64,) if quick else (64, 1024)
+    implicit_cases = [
+        (1.0, "plain", (0.01, 0.1)),
+        (1.0, "exact", (0.1, 1.0)),
+        (0.5, "plain", (0.1, 0.3, 1.0)),
+    ]
     for n in meshes:
         sc = femld.Scene.model_validate(filament(n, "element", "euler-maruyama", 1e-30))
         ts = time_scales(sc.compile())
         for B in ens:
-            # the paper's scheme: element noise, half the explicit limit; a short run, the
-            # cost of longer ones is extrapolated (t_1%)
+            start = len(rows)
+            # the paper's scheme: element noise, half the explicit limit, a short run from
+            # equilibrium; the cost of +/-1 % follows from the measured cost per step
             dt = 0.5 * ts.explicit_limit
             t_em = min(2 * TAU1, 2e5 * dt) if not quick else min(0.5 * TAU1, 2e4 * dt)
-            for noise in ("element", "consistent"):
-                rows.append(
-                    linear_point(f"EM {noise}", n, noise, "euler-maruyama", dt, 0.5, B, t_em)
-                )
-            for theta, dts in ((1.0, (0.01, 0.1)), (0.5, (0.1, 0.3, 1.0))):
+            if B <= 64 or n <= 10:  # B = 1024 explicit runs at n >= 20 take many minutes
+                for noise in ("element", "consistent"):
+                    label = f"EM {noise}"
+                    rows.append(linear_point(label, n, noise, "euler-maruyama", dt, 0.5, B, t_em))
+            for theta, stat, dts in implicit_cases:
                 for f in dts:
                     t_sim = (20 if quick else 100) * max(f, 0.1) * TAU1
+                    label = f"implicit theta={theta:g}" + (" exact" if stat == "exact" else "")
                     rows.append(
                         linear_point(
-                            f"implicit theta={theta:g}",
+                            label,
                             n,
                             "consistent",
                             "implicit",
@@ -138,9 +172,10 @@ def part_a(quick: bool) -> list[dict]:
                             theta,
                             B,
                             t_sim,
+                            stationary=stat,
                         )
                     )
-            for r in rows[-7:]:
+            for r in rows[start:]:
                 print_row(r)
     return rows
 
@@ -192,6 +227,7 @@ def part_b(quick: bool) -> list[dict]:
                 "err95_rel": abs(F / th - 1.0) + 1.96 * s / abs(th),
                 "z_vs_chain": (F - th) / s,
                 "t_for_1pct_s": np.nan,
+                "sem_rel_predicted": np.nan,
             }
             rows.append(row)
             print_row(row)
@@ -203,7 +239,8 @@ def print_row(r):
         f"{r['part']} {r['label']:20s} n={r['n']:3d} B={r['ensemble']:5d} "
         f"dt={r['dt_over_tau1']:9.3g} tau1 steps={r['steps']:8d} wall={r['wall_s']:8.2f}s "
         f"value={r['value_rel']:.4f} bias={r['bias_rel_exact']:+.4f} sem={r['sem_rel']:.4f} "
-        f"err95={r['err95_rel']:.4f} t(1%)={r['t_for_1pct_s']:.3g}s",
+        f"(pred {r['sem_rel_predicted']:.4f}) err95={r['err95_rel']:.4f} "
+        f"t(1%)={r['t_for_1pct_s']:.3g}s",
         flush=True,
     )
 
@@ -213,7 +250,7 @@ def confirm_best(rows) -> dict:
     cand = [r for r in rows if r["part"] == "A" and np.isfinite(r["t_for_1pct_s"])]
     best = min(cand, key=lambda r: r["t_for_1pct_s"])
     dt = best["dt_over_tau1"] * TAU1
-    # run length that the extrapolation says reaches 1 %, with 20 % margin
+    # run length that the prediction says reaches 1 %, with 20 % margin
     t_sim = best["steps"] * dt * 1.2 * best["t_for_1pct_s"] / best["wall_s"]
     r = linear_point(
         best["label"],
@@ -225,6 +262,7 @@ def confirm_best(rows) -> dict:
         best["ensemble"],
         t_sim,
         seed=7,
+        stationary="exact" if best["label"].endswith("exact") else "plain",
     )
     r["label"] += " (confirm)"
     print_row(r)
@@ -242,7 +280,7 @@ def main(argv=None):
     rows.append(best)
     rows += part_b(args.quick)
     print("\nTime for +/-1 % (95 %) on <w(L/2)^2> (extrapolated from the measured runs):")
-    for label in sorted({r["label"] for r in rows if r["part"] == "A"}):
+    for label in sorted({r["label"] for r in rows if r["part"] == "A"} - {best["label"]}):
         sel = [r for r in rows if r["part"] == "A" and r["label"] == label]
         b = min(sel, key=lambda r: r["t_for_1pct_s"])
         how = (
