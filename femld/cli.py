@@ -144,6 +144,9 @@ def build_parser() -> argparse.ArgumentParser:
     v = sub.add_parser("validate", help="check a scene and print what it would simulate")
     v.add_argument("scene")
     v.set_defaults(fn=cmd_validate)
+    from .sweep.cli import add_sweep_command
+
+    add_sweep_command(sub)
     return p
 
 

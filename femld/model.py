@@ -21,7 +21,6 @@ from dataclasses import dataclass, field
 from functools import cached_property
 
 import numpy as np
-import scipy.linalg as sla
 import scipy.sparse as sp
 
 from . import registry
@@ -440,7 +439,7 @@ class Model:
             Rr = self.P.T @ R
             outside = R - self.P @ Rr
             A = np.vstack([outside, (K @ Rr) / kscale])
-            Cb = sla.null_space(A, rcond=1e-8)
+            Cb = _null_space(A, 1e-8)
             if Cb.shape[1] == 0:
                 continue
             owner = sorted({self.filaments[self.dof_owner[n][0]].id for n in nodes})
@@ -449,9 +448,9 @@ class Model:
             )
             # canonical basis: pure translations first, then rotations whose translation part
             # is orthogonal to them (so the pivot point is well defined)
-            N1 = sla.null_space(Cb[dim:, :], rcond=1e-8)
+            N1 = _null_space(Cb[dim:, :], 1e-8)
             T = Cb @ N1
-            N2 = sla.null_space(N1.T) if N1.shape[1] else np.eye(Cb.shape[1])
+            N2 = _null_space(N1.T, 1e-8) if N1.shape[1] else np.eye(Cb.shape[1])
             Rm = Cb @ N2
             if T.shape[1]:
                 Qt, _ = np.linalg.qr(T[:dim])
@@ -498,6 +497,18 @@ class Model:
             f"path: {'linear small-deflection' if self.linear else 'nonlinear (von Karman)'}",
             "active physics terms: " + ", ".join(self.terms),
         ]
+
+
+def _null_space(A: np.ndarray, rcond: float) -> np.ndarray:
+    """Orthonormal null space of a tall-or-wide ``A`` with a thin SVD (memory O(rows x cols))."""
+    if A.size == 0:
+        return np.eye(A.shape[1])
+    _, sv, Vt = np.linalg.svd(A, full_matrices=False)
+    tol = rcond * (sv[0] if len(sv) else 0.0)
+    rank = int(np.sum(sv > tol))
+    if Vt.shape[0] < A.shape[1]:  # wide matrix: complete the basis
+        _, _, Vt = np.linalg.svd(A, full_matrices=True)
+    return Vt[rank:].T.conj()
 
 
 def _span(vectors: np.ndarray, tol: float = 1e-9) -> list[np.ndarray]:
