@@ -11,7 +11,10 @@ Declare a :class:`Scene`, ``compile`` it to a :class:`Model`, pick an integrator
 
 __version__ = "0.1.0"
 
-from . import registry  # noqa: E402
+from . import (
+    registry,  # noqa: E402
+    sweep,  # noqa: E402  (callable module: femld.sweep(...) runs a sweep)
+)
 from .api import build_integrator, run_scene, solve_scene  # noqa: E402
 from .model import Model, ModelError  # noqa: E402
 from .scene import (  # noqa: E402
@@ -57,4 +60,5 @@ __all__ = [
     "build_integrator",
     "run_scene",
     "solve_scene",
+    "sweep",
 ]

@@ -1,4 +1,4 @@
-"""Command line: ``femld run | solve | validate``.
+"""Command line: ``femld run | solve | validate | sweep | replay | export | resume | plot | view``.
 
 Every bad scene or option ends with a one-paragraph message naming the field and the fix, exit
 code 2 and no traceback.
@@ -14,6 +14,12 @@ from pathlib import Path
 from pydantic import ValidationError
 
 from . import __version__
+from .recording_cli import (
+    add_recording_commands,
+    add_run_options,
+    recording_reporters,
+    run_recorded,
+)
 from .registry import UnknownNameError
 from .scene import Scene, SceneError
 
@@ -68,7 +74,6 @@ def _print_obs(summary: dict) -> None:
 
 
 def cmd_run(args) -> int:
-    from .api import run_scene
     from .simulation import NonFiniteError
 
     scene = _load(args.scene)
@@ -88,7 +93,7 @@ def cmd_run(args) -> int:
         if not args.quiet:
             print(f"dt = {scene.integrator.dt:.6g} ({scene.integrator.type})")
     try:
-        res = run_scene(scene, progress=not args.quiet)
+        res = run_recorded(scene, recording_reporters(args, scene), progress=not args.quiet)
     except NonFiniteError as e:
         dest = _write_summary(Path(args.out), {**e.result.summary, "error": str(e)})
         print(f"femld: {e}\n  partial summary written to {dest}", file=sys.stderr)
@@ -136,6 +141,7 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--dt", default=None, help="time step, or 'auto' for the recommended one")
     r.add_argument("--accuracy", type=float, default=0.01, help="target of --dt auto")
     r.set_defaults(fn=cmd_run)
+    add_run_options(r)
     s = sub.add_parser("solve", help="static equilibrium at zero temperature")
     s.add_argument("scene")
     s.add_argument("--out", required=True)
@@ -147,6 +153,7 @@ def build_parser() -> argparse.ArgumentParser:
     from .sweep.cli import add_sweep_command
 
     add_sweep_command(sub)
+    add_recording_commands(sub)
     return p
 
 

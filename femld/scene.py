@@ -48,6 +48,7 @@ __all__ = [
     "IntegratorSpec",
     "RunSpec",
     "ObservableSpec",
+    "RecordSpec",
     "Scene",
     "SceneError",
 ]
@@ -337,13 +338,25 @@ class ObservableSpec(_Frozen):
         return self.name if self.filament is None else f"{self.name}[{self.filament}]"
 
 
+class RecordSpec(_Frozen):
+    """Trajectory recording: ``record: {rerun: run.rrd, every: 100}``.
+
+    ``every`` defaults to ``run.sample_every`` so that ``femld replay`` reproduces the run's
+    summary exactly.
+    """
+
+    rerun: str | None = None
+    every: PositiveInt | None = None
+
+
 class Scene(_Frozen):
-    """A complete simulation request: model, integrator, run and observables."""
+    """A complete simulation request: model, integrator, run, observables and recording."""
 
     model: ModelSpec
     integrator: IntegratorSpec | None = None
     run: RunSpec | None = None
     observe: list[ObservableSpec] = Field(default_factory=lambda: [])
+    record: RecordSpec | None = None
 
     @field_validator("observe", mode="before")
     @classmethod

@@ -131,3 +131,14 @@ def test_run_dt_auto_uses_recommendation(tmp_path, capsys):
     assert f"dt = {dt:.6g} (implicit)" in out
     s = json.loads((tmp_path / "o" / "summary.json").read_text())
     assert s["dt"] == pytest.approx(dt)
+
+
+def test_scene_record_key_records_and_replay_reproduces_summary(tmp_path):
+    pytest.importorskip("rerun")
+    d = filament_scene(n=4, dt=1e-8, t_end=4e-6, ensemble=3, sample_every=20)
+    d["record"] = {"rerun": str(tmp_path / "run.rrd")}  # every defaults to run.sample_every
+    assert main(["run", write(tmp_path, d), "--out", str(tmp_path / "o"), "--quiet"]) == 0
+    assert main(["replay", str(tmp_path / "run.rrd"), "--out", str(tmp_path / "r"), "--quiet"]) == 0
+    a = json.loads((tmp_path / "o" / "summary.json").read_text())["observables"]
+    b = json.loads((tmp_path / "r" / "summary.json").read_text())["observables"]
+    assert a == b

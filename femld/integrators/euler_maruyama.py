@@ -179,7 +179,8 @@ class EulerMaruyama(Integrator):
     def _advance_condensed(self, state: State, n: int) -> State:
         """Steps 1-3 with the axial equilibrium condensed out (see CondensedForce)."""
         cond, rng = self._cond, state.rng
-        s = state.q[:, self._slow]
+        # contiguous, so that the rounding of every step is independent of how the run is split
+        s = np.ascontiguousarray(state.q[:, self._slow])
         B = s.shape[0]
         M = self._Mslow
         m = self.n_random

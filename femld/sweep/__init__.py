@@ -11,6 +11,9 @@ the replica rule, :mod:`femld.sweep.backends` for where tasks run and
 :mod:`femld.sweep.runner` for the files written.
 """
 
+import sys
+import types
+
 from .backends import Backend, DaskBackend, InProcess, ProcessPool, make_backend
 from .runner import SweepOutcome, combine, run_sweep, run_task, sweep
 from .spec import Point, Sweep, SweepSpec, TaskPlan, expand, load_spec, plan_tasks
@@ -34,3 +37,13 @@ __all__ = [
     "DaskBackend",
     "make_backend",
 ]
+
+
+class _CallableModule(types.ModuleType):
+    """Lets ``femld.sweep(...)`` call :func:`sweep` while ``femld.sweep.*`` stay submodules."""
+
+    def __call__(self, *args, **kwargs):
+        return sweep(*args, **kwargs)
+
+
+sys.modules[__name__].__class__ = _CallableModule

@@ -1,0 +1,277 @@
+"""Command line for recordings: ``femld replay | export | resume | plot | view`` and the
+``femld run`` options ``--rerun PATH --rerun-every N --checkpoint PATH --checkpoint-every N``.
+
+Wiring in :mod:`femld.cli` (see :func:`add_recording_commands`, :func:`add_run_options`,
+:func:`recording_reporters` and :func:`run_recorded`).  Errors are raised as
+:class:`femld.SceneError` subclasses, which ``femld.cli.main`` turns into a one-line message and
+exit code 2; a re-simulation that does not reproduce the recording exits with 1.
+
+``femld view`` opens the rerun viewer (``python -m rerun_cli FILE``, shipped with rerun-sdk)
+where a display exists (``DISPLAY`` or ``WAYLAND_DISPLAY`` on Linux; always on macOS and
+Windows); on a headless machine it says so and exits with 2 (copy the file to a machine with a
+display, or serve it with ``rerun --web-viewer FILE``).
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+from .scene import SceneError
+
+__all__ = [
+    "add_recording_commands",
+    "add_run_options",
+    "recording_reporters",
+    "run_recorded",
+]
+
+
+# -- femld run ---------------------------------------------------------------------------------
+def add_run_options(run_parser: argparse.ArgumentParser) -> None:
+    """Add ``--rerun/--rerun-every/--checkpoint/--checkpoint-every`` to ``femld run``."""
+    g = run_parser.add_argument_group("recording and checkpoints")
+    g.add_argument("--rerun", metavar="PATH", default=None, help="record the run to a .rrd file")
+    g.add_argument(
+        "--rerun-every",
+        type=int,
+        default=None,
+        metavar="N",
+        help="record every N steps (default: the scene's record.every, else run.sample_every, "
+        "so that `femld replay` reproduces the run's summary exactly)",
+    )
+    g.add_argument(
+        "--checkpoint", metavar="PATH", default=None, help="write a resumable checkpoint (.npz)"
+    )
+    g.add_argument(
+        "--checkpoint-every",
+        type=int,
+        default=10000,
+        metavar="N",
+        help="checkpoint every N steps (10000)",
+    )
+
+
+def _positive(value, flag: str) -> int:
+    if value is None or int(value) < 1:
+        raise SceneError(f"{flag} {value}: give a positive number of steps")
+    return int(value)
+
+
+def recording_reporters(args, scene) -> list:
+    """Reporters asked for by the ``femld run`` options in ``args`` (empty list when none)."""
+    reps: list = []
+    rec = getattr(scene, "record", None)
+    rerun = getattr(args, "rerun", None) or (rec.rerun if rec is not None else None)
+    ckpt = getattr(args, "checkpoint", None)
+    out = getattr(args, "out", None)
+    opts = {"out": str(Path(out).resolve()) if out else None, "rerun": None}
+    if rerun:
+        from .reporters.rerun import RerunReporter, import_rerun
+
+        import_rerun()
+        every = getattr(args, "rerun_every", None)
+        if every is None:
+            every = rec.every if rec is not None and rec.every else scene.run.sample_every
+        every = _positive(every, "--rerun-every")
+        opts["rerun"], opts["rerun_every"] = str(Path(rerun).resolve()), every
+        reps.append(RerunReporter(rerun, every, scene=scene))
+    if ckpt:
+        from .checkpoint import CheckpointReporter
+
+        every = _positive(getattr(args, "checkpoint_every", 10000), "--checkpoint-every")
+        reps.insert(0, CheckpointReporter(ckpt, every, scene=scene, options=opts))
+    return reps
+
+
+def run_recorded(scene, reporters=(), progress: bool = False):
+    """``femld.run_scene`` with reporters: compile, build the integrator and run."""
+    from .api import _require, build_integrator
+    from .simulation import Simulation
+
+    model = scene.compile()
+    integ = build_integrator(model, _require(scene, "integrator"))
+    run = _require(scene, "run")
+    sim = Simulation(model, integ, run, scene.observe, progress=progress, reporters=reporters)
+    return sim.run()
+
+
+# -- commands ----------------------------------------------------------------------------------
+def _write_summary(out: Path, summary: dict) -> Path:
+    from .cli import _write_summary as write
+
+    return write(out, summary)
+
+
+def _print_obs(summary: dict) -> None:
+    from .cli import _print_obs as pr
+
+    pr(summary)
+
+
+def cmd_replay(args) -> int:
+    from .replay import load, replay_summary, resimulate
+
+    rec = load(args.recording)
+    if not args.quiet:
+        print(rec.describe())
+    if args.out or not args.resimulate:
+        summary = replay_summary(rec)
+        if args.out:
+            dest = _write_summary(Path(args.out), summary)
+        if not args.quiet:
+            print(
+                f"summary over {summary['replay']['frames_used']} recorded frames "
+                "(those on the run's sampling grid):"
+            )
+            _print_obs(summary)
+            if args.out:
+                print(f"summary: {dest}")
+    if args.resimulate:
+        mismatch, n = resimulate(rec, progress=not args.quiet)
+        if mismatch is not None:
+            print(f"femld: {mismatch}", file=sys.stderr)
+            return 1
+        if not args.quiet:
+            print(f"resimulation: all {n} recorded states reproduced bitwise")
+    return 0
+
+
+def cmd_export(args) -> int:
+    from .replay import load
+    from .reporters.vtu import export_frames
+
+    rec = load(args.recording)
+    try:
+        import meshio  # noqa: F401
+    except ImportError:
+        raise SceneError("VTU export needs meshio: pip install 'femld[record]'") from None
+    if not 0 <= args.member < rec.q.shape[1]:
+        raise SceneError(
+            f"--member {args.member}: the recording has ensemble members 0..{rec.q.shape[1] - 1}"
+        )
+    pvd = export_frames(rec.model, rec.steps, rec.times, rec.q, args.vtu, member=args.member)
+    if not args.quiet:
+        print(f"{rec.n_frames} frames of member {args.member} written; open {pvd} in ParaView")
+    return 0
+
+
+def cmd_resume(args) -> int:
+    from .checkpoint import load_checkpoint, resume
+    from .simulation import NonFiniteError
+
+    ck = load_checkpoint(args.checkpoint)
+    out = args.out or ck.options.get("out") or str(Path(args.checkpoint).resolve().parent)
+    rerun = False if args.no_rerun else args.rerun
+    if args.rerun_every is not None:
+        _positive(args.rerun_every, "--rerun-every")
+    if not args.quiet:
+        print(f"resuming {args.checkpoint} at step {ck.step} (t = {ck.t:.6g})")
+    try:
+        r = resume(
+            args.checkpoint, rerun=rerun, rerun_every=args.rerun_every, progress=not args.quiet
+        )
+    except NonFiniteError as e:
+        dest = _write_summary(Path(out), {**e.result.summary, "error": str(e)})
+        print(
+            f"femld: {e}\n  partial summary (resumed part only) written to {dest}", file=sys.stderr
+        )
+        return 1
+    for note in r.notes:
+        print(f"femld: note: {note}", file=sys.stderr)
+    dest = _write_summary(Path(out), r.summary)
+    if not args.quiet:
+        s = r.summary
+        print(f"{s['steps']} steps x ensemble {s['ensemble']} (resumed at step {ck.step})")
+        _print_obs(s)
+        print(f"summary: {dest}")
+    return 0
+
+
+def cmd_plot(args) -> int:
+    from .replay import load, plot_recording
+
+    rec = load(args.recording)
+    try:
+        import matplotlib  # noqa: F401
+    except ImportError:
+        raise SceneError("plotting needs matplotlib: pip install 'femld[plot]'") from None
+    dest = plot_recording(rec, args.out, n_shapes=args.shapes, member=args.member)
+    if not args.quiet:
+        print(f"plot: {dest}")
+    return 0
+
+
+def has_display() -> bool:
+    """True where a GUI viewer can open a window."""
+    if sys.platform.startswith(("darwin", "win", "cygwin")):
+        return True
+    return bool(os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY"))
+
+
+def cmd_view(args) -> int:
+    from .replay import load
+
+    rec = load(args.recording)  # refuse bad files before starting a viewer
+    if not has_display():
+        raise SceneError(
+            "femld view needs a display, and this machine has none (DISPLAY and WAYLAND_DISPLAY "
+            f"are unset); copy {rec.path} to a machine with one, or run "
+            f"`rerun --web-viewer {rec.path}` and open the printed address in a browser"
+        )
+    cmd = [sys.executable, "-m", "rerun_cli", str(rec.path)]
+    try:
+        subprocess.Popen(cmd, start_new_session=True)
+    except OSError as e:
+        raise SceneError(f"could not start the rerun viewer ({e})") from None
+    print(f"rerun viewer started for {rec.path}")
+    return 0
+
+
+def add_recording_commands(sub) -> None:
+    """Add ``replay``, ``export``, ``resume``, ``plot`` and ``view`` to the subparsers ``sub``."""
+    p = sub.add_parser(
+        "replay",
+        help="rebuild the summary from a .rrd recording; --resimulate checks it bitwise",
+    )
+    p.add_argument("recording")
+    p.add_argument("--out", default=None, help="write DIR/summary.json (over the recorded frames)")
+    p.add_argument(
+        "--resimulate",
+        action="store_true",
+        help="re-run the stored scene and seed; exit 1 at the first state that differs",
+    )
+    p.add_argument("--quiet", action="store_true")
+    p.set_defaults(fn=cmd_replay)
+
+    e = sub.add_parser("export", help="write a recording as ParaView .vtu frames and a .pvd")
+    e.add_argument("recording")
+    e.add_argument("--vtu", required=True, metavar="DIR", help="output directory")
+    e.add_argument("--member", type=int, default=0, help="ensemble member (0)")
+    e.add_argument("--quiet", action="store_true")
+    e.set_defaults(fn=cmd_export)
+
+    r = sub.add_parser("resume", help="continue a run from its checkpoint (bitwise identical)")
+    r.add_argument("checkpoint")
+    r.add_argument("--out", default=None, help="output directory (default: the run's --out)")
+    r.add_argument("--quiet", action="store_true")
+    g = r.add_mutually_exclusive_group()
+    g.add_argument("--rerun", default=None, metavar="PATH", help="record to PATH")
+    g.add_argument("--no-rerun", action="store_true", help="do not continue the recording")
+    r.add_argument("--rerun-every", type=int, default=None, metavar="N")
+    r.set_defaults(fn=cmd_resume)
+
+    pl = sub.add_parser("plot", help="PNG of the observables vs time and a few shapes")
+    pl.add_argument("recording")
+    pl.add_argument("--out", required=True, help="PNG file")
+    pl.add_argument("--shapes", type=int, default=5, help="number of shape snapshots (5)")
+    pl.add_argument("--member", type=int, default=0, help="ensemble member of the shapes (0)")
+    pl.add_argument("--quiet", action="store_true")
+    pl.set_defaults(fn=cmd_plot)
+
+    v = sub.add_parser("view", help="open a recording in the rerun viewer (needs a display)")
+    v.add_argument("recording")
+    v.set_defaults(fn=cmd_view)
