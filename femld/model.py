@@ -150,6 +150,15 @@ class Model:
             n_el += k - 1
         X = np.concatenate(coords)
         element_nodes = np.concatenate(conn)
+        if spec.crosslinks:
+            if linear:
+                raise ModelError(
+                    "model.crosslinks join filaments, which needs material.EA: at a junction the "
+                    "axial direction of one filament is transverse for another, so an "
+                    "inextensible small-deflection (linear) model is not defined there"
+                )
+            X, element_nodes, meshes, owner = _weld(spec, X, element_nodes, meshes, owner)
+            n_nodes = len(X)
         try:
             elements = ecls(
                 X[element_nodes[:, 0]],
@@ -182,9 +191,10 @@ class Model:
                 adj = [m.elements[k] for k in (j - 1, j) if 0 <= k < len(m.elements)]
                 if linear:
                     node_trans[node] = [normals[adj[-1], a] for a in range(dim - 1)]
-                else:
-                    node_trans[node] = _axial_first(normals, m_adj.get(node, adj))
-                node_rot[node] = _span(np.concatenate([brot[e] for e in adj]))
+                else:  # a welded node sees the elements of every filament that meets there
+                    node_trans[node] = _axial_first(normals, m_adj[node])
+                # a welded node carries the rotations of every element that meets there
+                node_rot[node] = _span(np.concatenate([brot[e] for e in m_adj[node]]))
         x0 = np.zeros(n_full)
         fixed_t = np.zeros(n_nodes, bool)
         fixed_r = np.zeros(n_nodes, bool)
@@ -276,6 +286,8 @@ class Model:
                 terms.append("fast axial equilibrium (xi_axial = 0)")
         if spec.loads:
             terms.append("external loads")
+        if spec.crosslinks:
+            terms.append(f"rigid crosslinks ({len(spec.crosslinks)})")
         if np.any(x0 != 0.0):
             terms.append("prescribed displacements")
         model = cls(
@@ -504,7 +516,8 @@ def _null_space(A: np.ndarray, rcond: float) -> np.ndarray:
     if A.size == 0:
         return np.eye(A.shape[1])
     _, sv, Vt = np.linalg.svd(A, full_matrices=False)
-    tol = rcond * (sv[0] if len(sv) else 0.0)
+    # absolute floor: the callers' entries are O(1), and an all-zero A has a full null space
+    tol = rcond * max(sv[0] if len(sv) else 0.0, 1.0)
     rank = int(np.sum(sv > tol))
     if Vt.shape[0] < A.shape[1]:  # wide matrix: complete the basis
         _, _, Vt = np.linalg.svd(A, full_matrices=True)
@@ -534,6 +547,38 @@ def _axial_first(normals: np.ndarray, adj: list[int]) -> list[np.ndarray]:
     basis = axial + rest
     # keep clean coordinate axes where they are the answer (readable DOF names)
     return [np.where(np.abs(v) < 1e-14, 0.0, v) for v in basis]
+
+
+def _weld(spec, X, element_nodes, meshes, owner):
+    """Merge crosslinked nodes into one node each (union-find), renumber compactly."""
+    parent = np.arange(len(X))
+
+    def find(a):
+        while parent[a] != a:
+            parent[a] = parent[parent[a]]
+            a = parent[a]
+        return a
+
+    by_id = {m.id: m for m in meshes}
+    scale = max(np.ptp(X, axis=0).max(), 1.0)
+    for ci, c in enumerate(spec.crosslinks):
+        idx = [int(by_id[f].nodes[_node_index(at, by_id[f])]) for f, at in c.nodes]
+        for a in idx[1:]:
+            if np.linalg.norm(X[a] - X[idx[0]]) > 1e-9 * scale:
+                raise ModelError(
+                    f"model.crosslinks[{ci}] joins nodes at different positions "
+                    f"{X[idx[0]].tolist()} and {X[a].tolist()}; a rigid crosslink welds nodes "
+                    "that coincide (put a polyline vertex at the crossing)"
+                )
+            ra, rb = find(a), find(idx[0])
+            parent[max(ra, rb)] = min(ra, rb)
+    roots = np.array([find(a) for a in range(len(X))])
+    keep, new_index = np.unique(roots, return_inverse=True)
+    meshes = [
+        FilamentMesh(m.id, new_index[m.nodes], m.elements, m.arclength, m.straight) for m in meshes
+    ]
+    owner = [owner[k] for k in keep]
+    return X[keep], new_index[element_nodes], meshes, owner
 
 
 def _fmt(v) -> str:

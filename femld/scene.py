@@ -43,6 +43,8 @@ __all__ = [
     "DistributedLoad",
     "PointLoad",
     "Load",
+    "RigidCrosslink",
+    "Crosslink",
     "ThermalBath",
     "ModelSpec",
     "IntegratorSpec",
@@ -178,6 +180,20 @@ class PointLoad(_Frozen):
 Load = Annotated[DistributedLoad | PointLoad, Field(discriminator="type")]
 
 
+class RigidCrosslink(_Frozen):
+    """Welds filament nodes into one node: all displacements and rotations shared.
+
+    ``nodes: [[f1, 3], [f2, 5]]`` (filament id, node index or start/end); the nodes must sit at
+    the same reference position.
+    """
+
+    type: Literal["rigid"]
+    nodes: list[tuple[str, NodeRef]] = Field(min_length=2)
+
+
+Crosslink = Annotated[RigidCrosslink, Field(discriminator="type")]
+
+
 class ThermalBath(_Frozen):
     """Thermal reservoir: temperature and drag.
 
@@ -218,6 +234,7 @@ class ModelSpec(_Frozen):
     filaments: list[Filament] = Field(min_length=1)
     supports: list[Support] = Field(default_factory=list)
     loads: list[Load] = Field(default_factory=list)
+    crosslinks: list[Crosslink] = Field(default_factory=list)
     element_options: dict[str, Any] = Field(default_factory=dict)
 
     @field_validator("element")
@@ -241,6 +258,17 @@ class ModelSpec(_Frozen):
                 )
         by_id = {f.id: f for f in self.filaments}
         nodes = {f.id: f.n_elements + 1 for f in self.filaments}
+        for ci, c in enumerate(self.crosslinks):
+            for fid, at in c.nodes:
+                if fid not in by_id:
+                    raise ValueError(
+                        f"crosslinks[{ci}] names unknown filament {fid!r}; known filaments: {ids}"
+                    )
+                if isinstance(at, int) and at >= nodes[fid]:
+                    raise ValueError(
+                        f"crosslinks[{ci}]: filament {fid!r} has nodes 0..{nodes[fid] - 1}, not "
+                        f"{at}; use start, end or an index in range"
+                    )
         items = [("supports", s) for s in self.supports] + [("loads", s) for s in self.loads]
         for where, item in items:
             if item.filament not in by_id:
