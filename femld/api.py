@@ -10,7 +10,7 @@ import numpy as np
 from . import __version__, registry
 from .model import ModelError
 from .observables import compile_observables, evaluate
-from .scene import IntegratorSpec, ObservableSpec, RunSpec, Scene
+from .scene import IntegratorSpec, RunSpec, Scene
 
 __all__ = ["auto_dt", "build_integrator", "run_scene", "solve_scene", "validate_scene"]
 
@@ -86,7 +86,7 @@ def validate_scene(scene: Scene) -> list[str]:
     """Lines describing what the scene would simulate (raises on a bad scene)."""
     model = scene.compile()
     lines = model.summary_lines()
-    compile_observables(model, [o if isinstance(o, ObservableSpec) else o for o in scene.observe])
+    compile_observables(model, scene.observe)
     if scene.observe:
         lines.append("observables: " + ", ".join(o.key for o in scene.observe))
     from .timestep import recommend_dt, time_scales

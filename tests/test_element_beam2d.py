@@ -67,12 +67,10 @@ def test_friction_symmetric_positive_definite():
         assert np.allclose(C[e], C[e].T)
         assert np.linalg.eigvalsh(C[e]).min() > 0
     # total transverse friction of a rigid translation = xi * length
-    R = rigid_modes(el)
     nrm = el.transverse_directions()[:, 0]
     for e in range(el.n_el):
         v = np.array([nrm[e, 0], nrm[e, 1], 0, nrm[e, 0], nrm[e, 1], 0])
         assert v @ C[e] @ v == pytest.approx(el.length[e])
-    del R
 
 
 def test_uniform_load_vector_sums_to_total_force():
