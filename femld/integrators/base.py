@@ -15,7 +15,7 @@ import numpy as np
 
 from ..model import ModelError
 
-__all__ = ["State", "Integrator", "StabilityError"]
+__all__ = ["State", "Integrator", "StabilityError", "advance_linear_chain"]
 
 
 class StabilityError(ModelError):
@@ -107,3 +107,33 @@ class Integrator(ABC):
         else:
             lines.append("stability limit: none (unconditionally stable)")
         return lines
+
+
+def advance_linear_chain(q, rng, n, MT, DT=None, b=None, block_floats=2_000_000):
+    """``n`` steps of the linear chain ``q' = q M^T + b + z D^T`` (rows of ``q`` = members).
+
+    Random numbers are drawn and mapped in blocks of at most ``block_floats`` floats; the stream
+    is the same for every block size (``standard_normal`` fills arrays sequentially), so results
+    do not depend on how a run is split.  No random number is drawn when ``DT`` is None.
+    """
+    B, nq = q.shape
+    m = 0 if DT is None else DT.shape[0]
+    block = max(1, block_floats // max(1, B * max(m, nq)))
+    done = 0
+    while done < n:
+        k = min(block, n - done)
+        add = None
+        if DT is not None:
+            add = rng.standard_normal((k, B, m)) @ DT
+            if b is not None:
+                add += b
+        elif b is not None:
+            add = np.broadcast_to(b, (k, B, nq))
+        if add is None:
+            for _ in range(k):
+                q = q @ MT
+        else:
+            for i in range(k):
+                q = q @ MT + add[i]
+        done += k
+    return q

@@ -46,7 +46,7 @@ import scipy.sparse.linalg as spla
 from .. import registry
 from ..model import ModelError
 from ..noise import noise_generator
-from .base import Integrator, StabilityError, State
+from .base import Integrator, StabilityError, State, advance_linear_chain
 
 __all__ = ["EulerMaruyama", "explicit_stability_limit"]
 
@@ -243,36 +243,19 @@ class EulerMaruyama(Integrator):
         if self.nonlinear:
             return self._advance_nonlinear(state, n)
         q, rng = state.q, state.rng
-        B = q.shape[0]
-        done = 0
-        m = self.n_random
-        block = max(1, self.BLOCK_FLOATS // max(1, B * max(m, q.shape[1])))
-        while done < n:
-            k = min(block, n - done)
-            if self.dense:
-                noise = None
-                if self.noisy:
-                    noise = rng.standard_normal((k, B, m)) @ self._DT
-                    if self._b is not None:
-                        noise += self._b
-                elif self._b is not None:
-                    noise = np.broadcast_to(self._b, (k, B, q.shape[1]))
-                MT = self._MT
-                if noise is None:
-                    for _ in range(k):
-                        q = q @ MT
-                else:
-                    for i in range(k):
-                        q = q @ MT + noise[i]
-            else:
-                f = self.model.f if self.loaded else None
-                for _ in range(k):
-                    rhs = -(self._K @ q.T)
-                    if f is not None:
-                        rhs += f[:, None]
-                    if self.noisy:
-                        z = rng.standard_normal((B, m))
-                        rhs += self._sqdt * (self._S @ z.T)
-                    q = q + self.dt * self._lu.solve(rhs).T
-            done += k
+        if self.dense:
+            DT = self._DT if self.noisy else None
+            q = advance_linear_chain(q, rng, n, self._MT, DT, self._b, self.BLOCK_FLOATS)
+            return State(q=q, t=(state.step + n) * self.dt, step=state.step + n, rng=rng)
+        # sparse path: one solve with the factorised friction matrix per step
+        B, m = q.shape[0], self.n_random
+        f = self.model.f if self.loaded else None
+        for _ in range(n):
+            rhs = -(self._K @ q.T)
+            if f is not None:
+                rhs += f[:, None]
+            if self.noisy:
+                z = rng.standard_normal((B, m))
+                rhs += self._sqdt * (self._S @ z.T)
+            q = q + self.dt * self._lu.solve(rhs).T
         return State(q=q, t=(state.step + n) * self.dt, step=state.step + n, rng=rng)

@@ -42,7 +42,7 @@ import scipy.sparse.linalg as spla
 from .. import registry
 from ..model import ModelError
 from ..noise import element_factor_generator, noise_generator
-from .base import Integrator, State
+from .base import Integrator, State, advance_linear_chain
 
 __all__ = ["Implicit"]
 
@@ -195,39 +195,22 @@ class Implicit(Integrator):
         if self.nonlinear:
             return self._advance_nonlinear(state, n)
         q, rng = state.q, state.rng
-        B = q.shape[0]
-        m = self.n_random
-        block = max(1, self.BLOCK_FLOATS // max(1, B * max(m, q.shape[1])))
-        done = 0
-        while done < n:
-            k = min(block, n - done)
-            if self.dense:
-                add = None
-                if self.noisy:
-                    add = rng.standard_normal((k, B, m)) @ self._DT
-                    if self._b is not None:
-                        add += self._b
-                elif self._b is not None:
-                    add = np.broadcast_to(self._b, (k, B, q.shape[1]))
-                MT = self._MT
-                if add is None:
-                    for _ in range(k):
-                        q = q @ MT
-                else:
-                    for i in range(k):
-                        q = q @ MT + add[i]
-            else:
-                f = self.model.f if self.loaded else None
-                sq = np.sqrt(self.dt)
-                for _ in range(k):
-                    rhs = -(self._K @ q.T)
-                    if f is not None:
-                        rhs += f[:, None]
-                    rhs *= self.dt
-                    if self.noisy:
-                        rhs += sq * (self._S @ rng.standard_normal((B, m)).T)
-                    q = q + self._lu.solve(rhs).T
-            done += k
+        if self.dense:
+            DT = self._DT if self.noisy else None
+            q = advance_linear_chain(q, rng, n, self._MT, DT, self._b, self.BLOCK_FLOATS)
+            return State(q=q, t=(state.step + n) * self.dt, step=state.step + n, rng=rng)
+        # sparse path: the factorisation of C + theta dt K is reused at every step
+        B, m = q.shape[0], self.n_random
+        f = self.model.f if self.loaded else None
+        sq = np.sqrt(self.dt)
+        for _ in range(n):
+            rhs = -(self._K @ q.T)
+            if f is not None:
+                rhs += f[:, None]
+            rhs *= self.dt
+            if self.noisy:
+                rhs += sq * (self._S @ rng.standard_normal((B, m)).T)
+            q = q + self._lu.solve(rhs).T
         return State(q=q, t=(state.step + n) * self.dt, step=state.step + n, rng=rng)
 
     def _advance_nonlinear(self, state: State, n: int) -> State:

@@ -22,6 +22,7 @@ from __future__ import annotations
 import contextlib
 import os
 import uuid
+from abc import ABC, abstractmethod
 from collections.abc import Callable, Iterable, Iterator
 from typing import Any
 
@@ -35,22 +36,23 @@ Task = tuple[str, dict[str, Any]]
 _WORKER_ENV = {"OMP_NUM_THREADS": "1", "OPENBLAS_NUM_THREADS": "1", "MKL_NUM_THREADS": "1"}
 
 
-class Backend:
+class Backend(ABC):
     """Runs pure tasks; subclasses implement :meth:`run`."""
 
     name = "backend"
     workers: int | None = None
 
+    @abstractmethod
     def run(self, fn: Callable[[dict], dict], tasks: Iterable[Task]) -> Iterator[tuple[str, dict]]:
-        raise NotImplementedError
+        """Run ``fn`` on every task; yield ``(task key, result)`` as each finishes."""
 
     def describe(self) -> str:
         if self.workers is None:
             return self.name
         return f"{self.name} ({self.workers} worker{'s' if self.workers != 1 else ''})"
 
-    def close(self) -> None:
-        pass
+    def close(self) -> None:  # noqa: B027 - optional hook, nothing to release by default
+        """Release the backend's resources (worker processes, a cluster)."""
 
     def __enter__(self):
         return self
