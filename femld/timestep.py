@@ -25,7 +25,7 @@ from dataclasses import dataclass
 import numpy as np
 import scipy.linalg as sla
 
-__all__ = ["TimeScales", "time_scales", "recommend_dt"]
+__all__ = ["TimeScales", "time_scales", "recommend_dt", "linearised_pencil"]
 
 
 @dataclass(frozen=True)
@@ -42,7 +42,13 @@ class TimeScales:
         return 2.0 / self.lambda_max
 
 
-def _pencil(model):
+def linearised_pencil(model):
+    """``(K, C)`` of the dynamics linearised at the initial, axially equilibrated state.
+
+    Linear models: the reduced ``K`` and ``C``.  Extensible models with drag-free axial DOFs:
+    the Schur complement of the tangent on the DOFs with drag (the axial ones condensed out,
+    as the fast-axial scheme does) and the friction on those DOFs.
+    """
     from .assembly import ForceEvaluator, tangent_stiffness
 
     n = model.n_red
@@ -66,7 +72,7 @@ def _pencil(model):
 
 def time_scales(model) -> TimeScales:
     """Extreme rates of ``K v = lambda C v`` (dense; for models up to a few thousand DOFs)."""
-    K, C = _pencil(model)
+    K, C = linearised_pencil(model)
     lam = sla.eigh(K, C, eigvals_only=True)
     pos = lam[lam > 0]
     lmin = float(pos.min()) if len(pos) else float("nan")

@@ -118,6 +118,7 @@ class EulerMaruyama(Integrator):
 
     def _setup_nonlinear(self) -> None:
         from ..assembly import ForceEvaluator, tangent_stiffness
+        from ..timestep import linearised_pencil
 
         model = self.model
         n = model.n_red
@@ -135,19 +136,10 @@ class EulerMaruyama(Integrator):
             self._cond = CondensedForce(model, fast)
         slow = np.setdiff1d(np.arange(n), fast)
         self._fast, self._slow = fast, slow
-        K0 = tangent_stiffness(model, np.zeros(n)).toarray()
         if len(fast):
+            K0 = tangent_stiffness(model, np.zeros(n)).toarray()  # axial Hessian is constant
             self._Hcho = sla.cho_factor(K0[np.ix_(fast, fast)])
-            q0 = np.zeros((1, n))
-            q0[:, fast] += sla.cho_solve(self._Hcho, self._fe.residual(q0)[:, fast].T).T
-            K0 = tangent_stiffness(model, q0[0]).toarray()
-            Kff = K0[np.ix_(fast, fast)]
-            Keff = K0[np.ix_(slow, slow)] - K0[np.ix_(slow, fast)] @ np.linalg.solve(
-                Kff, K0[np.ix_(fast, slow)]
-            )
-        else:
-            Keff = K0
-        Css = model.C.toarray()[np.ix_(slow, slow)]
+        Keff, Css = linearised_pencil(model)
         self._Ci = sla.cho_solve(sla.cho_factor(Css), np.eye(len(slow)))
         lam = sla.eigh(Keff, Css, eigvals_only=True)
         self._limit = 2.0 / lam.max()
