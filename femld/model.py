@@ -117,10 +117,15 @@ class Model:
         n_nodes = 0
         n_el = 0
         owner: list[tuple[int, int]] = []
+        # optional material fields that every filament gives reach the element as arrays
+        extra: dict[str, list[np.ndarray]] = {
+            key: []
+            for key in ("GJ", "twist_bend")
+            if all(getattr(f.material, key) is not None for f in spec.filaments)
+        }
         for fi, fil in enumerate(spec.filaments):
             pts = np.asarray(fil.points, float)
-            seg = np.linalg.norm(np.diff(pts, axis=0), axis=1)
-            counts = _allocate(fil.n_elements, seg)
+            counts = fil.segment_counts()
             xs = [pts[:1]]
             for i, c in enumerate(counts):
                 s = np.linspace(0.0, 1.0, c + 1)[1:, None]
@@ -145,6 +150,8 @@ class Model:
             conn.append(np.stack([nodes[:-1], nodes[1:]], axis=1))
             EI.append(np.full(k - 1, fil.material.EI))
             EA.append(np.full(k - 1, fil.material.EA or 0.0))
+            for key in extra:
+                extra[key].append(np.full(k - 1, getattr(fil.material, key) or 0.0))
             owner += [(fi, j) for j in range(k)]
             n_nodes += k
             n_el += k - 1
@@ -166,6 +173,7 @@ class Model:
                 np.concatenate(EI),
                 None if linear else np.concatenate(EA),
                 spec.element_options,
+                material={key: np.concatenate(v) for key, v in extra.items()},
             )
         except ValueError as e:
             raise ModelError(str(e)) from None
@@ -335,13 +343,21 @@ class Model:
         """True on the linear small-deflection path (no EA anywhere)."""
         return not self.elements.nonlinear
 
+    @cached_property
+    def frictionless_dofs(self) -> np.ndarray:
+        """Reduced DOFs that no drag acts on whatever ``xi_axial`` is (e.g. filament twist)."""
+        d = np.abs(self.C).max(axis=1).toarray().ravel()
+        return np.flatnonzero(d <= 1e-14 * max(d.max(), 1e-300)).astype(np.int64)
+
     @property
     def fast_axial(self) -> np.ndarray:
-        """Reduced DOFs in axial equilibrium at every instant (no drag: ``xi_axial = 0``)."""
+        """Reduced DOFs in equilibrium at every instant: drag-free axial directions when
+        ``xi_axial = 0`` plus any DOF no drag acts on (:attr:`frictionless_dofs`)."""
         if self.linear:
             return np.zeros(0, np.int64)
         xi_ax = self.spec.bath.xi_axial if self.spec.bath is not None else 0.0
-        return self.axial_dofs if xi_ax == 0.0 else np.zeros(0, np.int64)
+        axial = self.axial_dofs if xi_ax == 0.0 else np.zeros(0, np.int64)
+        return np.union1d(axial, self.frictionless_dofs).astype(np.int64)
 
     @property
     def bath(self):
@@ -583,19 +599,6 @@ def _weld(spec, X, element_nodes, meshes, owner):
 
 def _fmt(v) -> str:
     return "(" + ", ".join(f"{x:.4g}" for x in np.where(np.abs(v) < 1e-12, 0.0, v)) + ")"
-
-
-def _allocate(n: int, seg: np.ndarray) -> list[int]:
-    """Split ``n`` elements over segments in proportion to length, at least one each."""
-    k = len(seg)
-    base = np.ones(k, int)
-    rest = n - k
-    share = seg / seg.sum() * rest
-    add = np.floor(share).astype(int)
-    left = rest - add.sum()
-    order = np.argsort(-(share - add), kind="stable")
-    add[order[:left]] += 1
-    return list(base + add)
 
 
 def _node_index(at, mesh: FilamentMesh) -> int:

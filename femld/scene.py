@@ -45,6 +45,7 @@ __all__ = [
     "Load",
     "RigidCrosslink",
     "Crosslink",
+    "SimpleShear",
     "ThermalBath",
     "ModelSpec",
     "IntegratorSpec",
@@ -81,18 +82,44 @@ class Material(_Frozen):
 
     EI: PositiveFloat
     EA: PositiveFloat | None = None
+    GJ: PositiveFloat | None = Field(
+        None,
+        description="torsional rigidity kT L_T [energy x length]; used by twist-bend elements",
+    )
+    twist_bend: float | None = Field(
+        None,
+        description="twist-bend coupling rigidity kT L_TB (Eq. 20) [energy x length]; needs GJ",
+    )
+
+    @model_validator(mode="after")
+    def _coupling_needs_torsion(self) -> Material:
+        if self.twist_bend is not None:
+            if self.GJ is None:
+                raise ValueError(
+                    "material.twist_bend couples twist to bending and needs material.GJ "
+                    "(torsional rigidity kT L_T); give GJ or drop twist_bend"
+                )
+            if self.twist_bend**2 >= self.EI * self.GJ:
+                raise ValueError(
+                    f"material.twist_bend = {self.twist_bend} makes the twist-bend energy "
+                    f"indefinite: need twist_bend^2 < EI * GJ = {self.EI * self.GJ:.6g}"
+                )
+        return self
 
 
 class Filament(_Frozen):
-    """One filament: an undeformed centreline polyline meshed with ``n_elements`` beams.
+    """One filament: an undeformed centreline polyline meshed with beams.
 
-    Elements are distributed over the polyline's segments in proportion to their lengths (at
-    least one each); every polyline vertex is a node.
+    Give either ``n_elements`` (distributed over the polyline's segments in proportion to their
+    lengths, at least one each) or ``element_size`` ``h`` (each segment gets
+    ``ceil(length / h)`` equal elements, at least one).  Every polyline vertex is a node;
+    :meth:`vertex_nodes` gives their node indices, which crosslinks and supports use.
     """
 
     id: str = Field(min_length=1)
     points: list[list[float]]
-    n_elements: PositiveInt
+    n_elements: PositiveInt | None = None
+    element_size: PositiveFloat | None = None
     material: Material
 
     @field_validator("points")
@@ -119,7 +146,12 @@ class Filament(_Frozen):
 
     @model_validator(mode="after")
     def _enough_elements(self) -> Filament:
-        if self.n_elements < len(self.points) - 1:
+        if (self.n_elements is None) == (self.element_size is None):
+            raise ValueError(
+                f"filament {self.id!r}: give exactly one of n_elements (a total count) or "
+                "element_size (largest element length h)"
+            )
+        if self.n_elements is not None and self.n_elements < len(self.points) - 1:
             raise ValueError(
                 f"n_elements = {self.n_elements} is fewer than the {len(self.points) - 1} "
                 "polyline segments; give at least one element per segment"
@@ -129,6 +161,42 @@ class Filament(_Frozen):
     @property
     def dimension(self) -> int:
         return len(self.points[0])
+
+    def segment_lengths(self) -> list[float]:
+        return [math.dist(a, b) for a, b in zip(self.points[:-1], self.points[1:], strict=True)]
+
+    def segment_counts(self) -> list[int]:
+        """Number of elements on each polyline segment."""
+        seg = self.segment_lengths()
+        if self.element_size is not None:
+            # the relative slack keeps a segment of exactly k h at k elements
+            return [max(1, math.ceil(s / self.element_size * (1.0 - 1e-12))) for s in seg]
+        return allocate_elements(self.n_elements, seg)
+
+    @property
+    def total_elements(self) -> int:
+        return sum(self.segment_counts())
+
+    def vertex_nodes(self) -> list[int]:
+        """Node index of every polyline vertex (0 for the first, ``total_elements`` last)."""
+        out = [0]
+        for c in self.segment_counts():
+            out.append(out[-1] + c)
+        return out
+
+
+def allocate_elements(n: int, seg: list[float]) -> list[int]:
+    """Split ``n`` elements over segments in proportion to length, at least one each."""
+    k = len(seg)
+    total = sum(seg)
+    rest = n - k
+    share = [s / total * rest for s in seg]
+    add = [math.floor(x) for x in share]
+    left = rest - sum(add)
+    order = sorted(range(k), key=lambda i: -(share[i] - add[i]))
+    for i in order[:left]:
+        add[i] += 1
+    return [1 + a for a in add]
 
 
 class _NodeSupport(_Frozen):
@@ -194,6 +262,36 @@ class RigidCrosslink(_Frozen):
 Crosslink = Annotated[RigidCrosslink, Field(discriminator="type")]
 
 
+class SimpleShear(_Frozen):
+    """Simple-shear protocol: ``shear: {gamma: 0.001}``.
+
+    Nodes on the bottom edge (``y = bottom``) are clamped; nodes on the top edge (``y = top``)
+    are attached to a rigid plate displaced by ``Delta = gamma * H`` along x (``H = top -
+    bottom``); the lateral sides are free.  ``plate: clamp`` also locks the rotation of the
+    plate nodes (the plate is rigid), ``hinge`` leaves it free.  Edges default to the lowest and
+    highest node; a node is on an edge when it lies within ``tolerance * H`` of it.  Runs start
+    from the affinely sheared network (``start: affine``, the paper's choice) or from the
+    reference configuration (``start: reference``).
+    """
+
+    gamma: float = 0.0
+    bottom: float | None = None
+    top: float | None = None
+    plate: Literal["clamp", "hinge"] = "clamp"
+    tolerance: PositiveFloat = 1e-6
+    start: Literal["affine", "reference"] = "affine"
+
+    @model_validator(mode="after")
+    def _edges_ordered(self) -> SimpleShear:
+        if self.bottom is not None and self.top is not None and self.top <= self.bottom:
+            raise ValueError(
+                f"shear.top = {self.top} must lie above shear.bottom = {self.bottom}"
+            )
+        if not math.isfinite(self.gamma):
+            raise ValueError("shear.gamma must be a finite number")
+        return self
+
+
 class ThermalBath(_Frozen):
     """Thermal reservoir: temperature and drag.
 
@@ -235,6 +333,7 @@ class ModelSpec(_Frozen):
     supports: list[Support] = Field(default_factory=list)
     loads: list[Load] = Field(default_factory=list)
     crosslinks: list[Crosslink] = Field(default_factory=list)
+    shear: SimpleShear | None = None
     element_options: dict[str, Any] = Field(default_factory=dict)
 
     @field_validator("element")
@@ -257,7 +356,7 @@ class ModelSpec(_Frozen):
                     "or change dimension"
                 )
         by_id = {f.id: f for f in self.filaments}
-        nodes = {f.id: f.n_elements + 1 for f in self.filaments}
+        nodes = {f.id: f.total_elements + 1 for f in self.filaments}
         for ci, c in enumerate(self.crosslinks):
             for fid, at in c.nodes:
                 if fid not in by_id:

@@ -35,6 +35,10 @@ class ElementBatch(ABC):
         Stretching rigidity; None for an inextensible, small-deflection (linear) model.
     options : dict
         Element options from the scene's ``element_options``.
+    material : dict of ndarray, optional
+        Further per-element material fields (n_el,) that the scene gives for every filament:
+        ``GJ`` (torsional rigidity) and ``twist_bend`` (twist-bend coupling, Eq. 20).  Element
+        types that do not use a field ignore it.
 
     Notes
     -----
@@ -57,6 +61,7 @@ class ElementBatch(ABC):
         EI: np.ndarray,
         EA: np.ndarray | None,
         options: dict[str, Any] | None = None,
+        material: dict[str, np.ndarray] | None = None,
     ):
         self.X1 = np.asarray(X1, dtype=float)
         self.X2 = np.asarray(X2, dtype=float)
@@ -76,6 +81,10 @@ class ElementBatch(ABC):
                 f"it accepts {list(self.option_names)}"
             )
         self.options = options
+        self.material = {
+            k: np.broadcast_to(np.asarray(v, float), (self.n_el,)).copy()
+            for k, v in (material or {}).items()
+        }
 
     @property
     def nonlinear(self) -> bool:

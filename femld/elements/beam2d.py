@@ -120,8 +120,8 @@ class Beam2D(ElementBatch):
     rotation_dofs: ClassVar[tuple[int, ...]] = (2,)
     option_names: ClassVar[tuple[str, ...]] = ("membrane",)
 
-    def __init__(self, X1, X2, EI, EA, options=None):
-        super().__init__(X1, X2, EI, EA, options)
+    def __init__(self, X1, X2, EI, EA, options=None, material=None):
+        super().__init__(X1, X2, EI, EA, options, material)
         membrane = self.options.get("membrane", "averaged")
         if membrane not in ("averaged", "full"):
             raise ValueError(f"element_options.membrane = {membrane!r}; use 'averaged' or 'full'")

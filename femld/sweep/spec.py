@@ -101,7 +101,9 @@ class Point:
 
     @property
     def n_elements(self) -> int:
-        return sum(int(f["n_elements"]) for f in self.scene["model"]["filaments"])
+        from ..scene import Filament
+
+        return sum(Filament.model_validate(f).total_elements for f in self.scene["model"]["filaments"])
 
     @property
     def ensemble(self) -> int:
