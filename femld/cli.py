@@ -1,4 +1,5 @@
-"""Command line: ``femld run | solve | validate | sweep | replay | export | resume | plot | view``.
+"""Command line: ``femld run | solve | validate | sweep | replay | export | resume | plot | view |
+shear | network``.
 
 Every bad scene or option ends with a one-paragraph message naming the field and the fix, exit
 code 2 and no traceback.
@@ -154,6 +155,9 @@ def build_parser() -> argparse.ArgumentParser:
 
     add_sweep_command(sub)
     add_recording_commands(sub)
+    from .networks.cli import add_network_commands
+
+    add_network_commands(sub)
     return p
 
 

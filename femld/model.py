@@ -26,7 +26,7 @@ import scipy.sparse as sp
 from . import registry
 from .scene import ModelSpec, SceneError
 
-__all__ = ["Model", "ModelError", "FilamentMesh"]
+__all__ = ["Model", "ModelError", "FilamentMesh", "ShearGeometry"]
 
 
 class ModelError(SceneError):
@@ -51,6 +51,32 @@ class FilamentMesh:
     def mid_index(self) -> int:
         """Local index of the node nearest the middle of the filament (by arc length)."""
         return int(np.argmin(np.abs(self.arclength - 0.5 * self.length)))
+
+
+@dataclass(frozen=True)
+class ShearGeometry:
+    """Where the simple-shear protocol acts (see :class:`femld.scene.SimpleShear`).
+
+    Attributes
+    ----------
+    bottom, top : ndarray of int
+        Global node indices clamped at ``y = y_bottom`` and attached to the plate at ``y_top``.
+    y_bottom, height : float
+        Bottom edge and ``H = y_top - y_bottom``.
+    width : float
+        Horizontal extent of the node set (the plate length in 2D).
+    gamma, delta : float
+        Applied strain and plate displacement ``delta = gamma * H`` along x.
+    """
+
+    bottom: np.ndarray
+    top: np.ndarray
+    y_bottom: float
+    height: float
+    width: float
+    gamma: float
+    delta: float
+    start: str
 
 
 @dataclass(frozen=True, eq=False)
@@ -88,6 +114,8 @@ class Model:
     dof_owner: tuple[tuple[int, int], ...] = field(repr=False)
     #: reduced DOFs that move only along element axes (no transverse drag): the fast set
     axial_dofs: np.ndarray = field(default_factory=lambda: np.zeros(0, np.int64), repr=False)
+    #: the simple-shear protocol's boundary node sets, when the scene asks for shear
+    shear: ShearGeometry | None = None
 
     # -- construction ----------------------------------------------------------------------------
     @classmethod
@@ -236,6 +264,15 @@ class Model:
                         )
                     fixed_r[node] = True
                     x0[node * nd + rots[0]] = s.rotation
+        shear = None
+        if spec.shear is not None:
+            shear = _shear_geometry(spec, X, fixed_t)
+            fixed_t[shear.bottom] = True
+            fixed_r[shear.bottom] = True
+            fixed_t[shear.top] = True
+            if spec.shear.plate == "clamp":
+                fixed_r[shear.top] = True
+            x0[shear.top * nd + trans[0]] = shear.delta
         rows, cols, vals = [], [], []
         n_red = 0
         axial: list[int] = []
@@ -296,6 +333,8 @@ class Model:
             terms.append("external loads")
         if spec.crosslinks:
             terms.append(f"rigid crosslinks ({len(spec.crosslinks)})")
+        if shear is not None:
+            terms.append(f"simple shear (gamma = {shear.gamma:g})")
         if np.any(x0 != 0.0):
             terms.append("prescribed displacements")
         model = cls(
@@ -313,7 +352,10 @@ class Model:
             terms=tuple(terms),
             dof_owner=tuple(owner),
             axial_dofs=np.asarray(axial, dtype=np.int64),
+            shear=shear,
         )
+        if shear is not None:
+            model._check_load_path()
         model.check_constrained()
         return model
 
@@ -415,6 +457,79 @@ class Model:
             else ("ux", "uy", "uz", "theta_x", "theta_y", "theta_z")
         )
         return f"filament {self.filaments[fi].id!r} node {j} ({names[comp]})"
+
+    def affine_displacement(self, gamma: float | None = None) -> np.ndarray:
+        """Full displacement of the affinely sheared network, ``u = (gamma (y - y_b), 0)``."""
+        sh = self._need_shear()
+        g = sh.gamma if gamma is None else gamma
+        x = np.zeros(self.n_full)
+        x[np.arange(len(self.X)) * self.node_dofs] = g * (self.X[:, 1] - sh.y_bottom)
+        return x
+
+    @cached_property
+    def plate_selector(self) -> np.ndarray:
+        """0/1 weights on the stacked element DOFs (n_el * 2 nd) picking the plate x-DOFs."""
+        sh = self._need_shear()
+        full = np.zeros(self.n_full)
+        full[sh.top * self.node_dofs] = 1.0
+        return full[self.dofmap.ravel()]
+
+    @cached_property
+    def plate_load(self) -> float:
+        """External x-load applied directly on the plate nodes (subtracted from the reaction)."""
+        sh = self._need_shear()
+        return float(self.f_full[sh.top * self.node_dofs].sum())
+
+    @cached_property
+    def interior_shear_nodes(self) -> np.ndarray:
+        """Nodes strictly between the clamped bottom and the plate (Eq. 19's node set)."""
+        sh = self._need_shear()
+        edge = np.zeros(len(self.X), bool)
+        edge[sh.bottom] = edge[sh.top] = True
+        return np.flatnonzero(~edge)
+
+    def initial_q(self) -> np.ndarray:
+        """Starting reduced state: the affinely sheared network when the scene shears with
+        ``start: affine``, the reference configuration otherwise."""
+        if self.shear is None or self.shear.start != "affine" or self.shear.gamma == 0.0:
+            return np.zeros(self.n_red)
+        # P has orthonormal columns and the affine field matches x0 on the fixed DOFs
+        return np.asarray(self.P.T @ (self.affine_displacement() - self.x0))
+
+    def _need_shear(self) -> ShearGeometry:
+        if self.shear is None:
+            raise ModelError(
+                "this quantity needs the simple-shear protocol; add model.shear: {gamma: ...}"
+            )
+        return self.shear
+
+    def _check_load_path(self) -> None:
+        sh = self.shear
+        bottom, top = set(sh.bottom.tolist()), set(sh.top.tolist())
+        loose = []
+        spanning = 0
+        for nodes in self.components():
+            ns = set(nodes.tolist())
+            b, t = bool(ns & bottom), bool(ns & top)
+            if b and t:
+                spanning += 1
+            elif not (b or t):
+                loose.append(sorted({self.filaments[self.dof_owner[n][0]].id for n in nodes}))
+        if spanning == 0:
+            raise ModelError(
+                "model.shear: no load path: no chain of filaments and crosslinks connects the "
+                f"bottom edge (y = {sh.y_bottom:g}) to the plate (y = "
+                f"{sh.y_bottom + sh.height:g}); add filaments or crosslinks, or generate the "
+                "network with more or longer filaments"
+            )
+        if loose:
+            raise ModelError(
+                "model.shear: filament cluster(s) "
+                + "; ".join(", ".join(repr(f) for f in c) for c in loose[:5])
+                + (" ..." if len(loose) > 5 else "")
+                + " touch neither the bottom nor the plate and would float free; remove them "
+                "(femld.networks.mikado(prune=True) does)"
+            )
 
     # -- checks -----------------------------------------------------------------------------------
     def components(self) -> list[np.ndarray]:
@@ -595,6 +710,46 @@ def _weld(spec, X, element_nodes, meshes, owner):
     ]
     owner = [owner[k] for k in keep]
     return X[keep], new_index[element_nodes], meshes, owner
+
+
+def _shear_geometry(spec, X: np.ndarray, fixed_t: np.ndarray) -> ShearGeometry:
+    sh = spec.shear
+    y = X[:, 1]
+    yb = float(y.min()) if sh.bottom is None else float(sh.bottom)
+    yt = float(y.max()) if sh.top is None else float(sh.top)
+    H = yt - yb
+    if not H > 0:
+        raise ModelError(
+            "model.shear: all nodes lie at the same height, so there is no bottom and top edge; "
+            "give a network that spans a height, or set shear.bottom and shear.top"
+        )
+    tol = sh.tolerance * H
+    bottom = np.flatnonzero(np.abs(y - yb) <= tol)
+    top = np.flatnonzero(np.abs(y - yt) <= tol)
+    for name, nodes, at in (("bottom", bottom, yb), ("top", top, yt)):
+        if len(nodes) == 0:
+            raise ModelError(
+                f"model.shear: no node lies on the {name} edge y = {at:g} (within "
+                f"{tol:.3g}), so the network is sheared without supports there; cut the "
+                f"filaments at the box edge or set shear.{name} to a height that carries nodes"
+            )
+        clash = nodes[fixed_t[nodes]]
+        if len(clash):
+            raise ModelError(
+                f"model.shear: node(s) at {X[clash[0]].tolist()} on the {name} edge also carry a "
+                "model.supports entry; the shear protocol supports its edges itself, remove "
+                "those supports"
+            )
+    return ShearGeometry(
+        bottom=bottom,
+        top=top,
+        y_bottom=yb,
+        height=H,
+        width=float(np.ptp(X[:, 0])),
+        gamma=float(sh.gamma),
+        delta=float(sh.gamma * H),
+        start=sh.start,
+    )
 
 
 def _fmt(v) -> str:

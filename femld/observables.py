@@ -17,6 +17,23 @@ Built-ins (scene names):
 ``axial_force``
     axial force averaged along the filament (element-length weighted), positive in compression,
     ``F = -EA eps`` (needs ``material.EA``).
+
+Simple shear (scenes with ``model.shear``):
+
+``shear_force``
+    ``F``: the x-force the rigid plate exerts on the network to hold it at ``Delta = gamma H``
+    (the sum of the internal forces minus external loads over the plate nodes' x-DOFs);
+    positive when the network resists positive shear.  [force]
+``shear_stress``
+    ``tau = F / H^2``, the paper's definition for its square box (``H = 3L``).  In 2D the
+    stress per unit length of the plate is ``F / W``; for a square box the two differ by the
+    factor ``H``.  [force / length^2]
+``nonaffinity``
+    Eq. 19: ``Afn = (1/N) sum_k |dr_k - dr_aff,k| / |dr_aff,k|`` over the N nodes strictly
+    between the bottom and the plate, with ``dr_aff = (gamma (y - y_b), 0)``.  Dimensionless;
+    0 for an affine deformation, NaN at ``gamma = 0``.  Evaluated on the instantaneous state
+    (time averages of it include thermal excursions; the strain sweep also reports the
+    non-affinity of the time-averaged displacement).
 """
 
 from __future__ import annotations
@@ -29,7 +46,14 @@ import numpy as np
 from . import registry
 from .model import ModelError
 
-__all__ = ["Observable", "midpoint_selectors", "compile_observables", "evaluate"]
+__all__ = [
+    "Observable",
+    "midpoint_selectors",
+    "compile_observables",
+    "evaluate",
+    "plate_force",
+    "nonaffinity",
+]
 
 
 @dataclass(frozen=True)
@@ -40,11 +64,14 @@ class Observable:
     fn: Callable
     needs_ea: bool = False
     doc: str = ""
+    needs_shear: bool = False
 
 
-def _reg(name: str, needs_ea: bool = False):
+def _reg(name: str, needs_ea: bool = False, needs_shear: bool = False):
     def deco(fn):
-        registry.observables.register(name)(Observable(name, fn, needs_ea, fn.__doc__ or ""))
+        registry.observables.register(name)(
+            Observable(name, fn, needs_ea, fn.__doc__ or "", needs_shear)
+        )
         return fn
 
     return deco
@@ -125,6 +152,46 @@ def _axial_force(model, x, fi):
     return -(eps @ w) / el.length[sel].sum()
 
 
+def plate_force(model, x: np.ndarray) -> np.ndarray:
+    """x-force on the shear plate for full displacements ``x`` (..., n_full) -> (...)."""
+    sel = model.plate_selector
+    fe = model.elements.internal_force(model.element_dofs(x))
+    g = fe.reshape(fe.shape[:-2] + (-1,)) @ sel
+    return g - model.plate_load
+
+
+@_reg("shear_force", needs_shear=True)
+def _shear_force(model, x, fi):
+    """x-force the plate exerts on the network (simple shear)."""
+    return plate_force(model, x)
+
+
+@_reg("shear_stress", needs_shear=True)
+def _shear_stress(model, x, fi):
+    """Shear stress tau = F / H^2 (simple shear, the paper's convention)."""
+    return plate_force(model, x) / model.shear.height**2
+
+
+def nonaffinity(model, x: np.ndarray, gamma: float | None = None) -> np.ndarray:
+    """Eq. 19 for full displacements ``x`` (..., n_full); NaN when ``gamma`` is 0."""
+    sh = model._need_shear()
+    g = sh.gamma if gamma is None else gamma
+    nodes = model.interior_shear_nodes
+    nd = model.node_dofs
+    u = np.stack([x[..., nodes * nd + a] for a in range(model.dimension)], axis=-1)
+    aff = np.zeros(u.shape[-2:])
+    aff[:, 0] = g * (model.X[nodes, 1] - sh.y_bottom)
+    if g == 0.0 or len(nodes) == 0:
+        return np.full(u.shape[:-2], np.nan)
+    return (np.linalg.norm(u - aff, axis=-1) / np.abs(aff[:, 0])).mean(axis=-1)
+
+
+@_reg("nonaffinity", needs_shear=True)
+def _nonaffinity(model, x, fi):
+    """Non-affinity Afn of Eq. 19 (simple shear)."""
+    return nonaffinity(model, x)
+
+
 @dataclass(frozen=True)
 class BoundObservable:
     key: str
@@ -145,6 +212,11 @@ def compile_observables(model, specs) -> list[BoundObservable]:
             raise ModelError(
                 f"observe: {s.name} needs an extensible model; give material.EA to the "
                 "filaments or drop the observable"
+            )
+        if obs.needs_shear and model.shear is None:
+            raise ModelError(
+                f"observe: {s.name} is a simple-shear observable; add model.shear: "
+                "{gamma: ...} to the scene or drop the observable"
             )
         fi = None if s.filament is None else ids.index(s.filament)
         out.append(BoundObservable(s.key, obs, fi))

@@ -284,9 +284,7 @@ class SimpleShear(_Frozen):
     @model_validator(mode="after")
     def _edges_ordered(self) -> SimpleShear:
         if self.bottom is not None and self.top is not None and self.top <= self.bottom:
-            raise ValueError(
-                f"shear.top = {self.top} must lie above shear.bottom = {self.bottom}"
-            )
+            raise ValueError(f"shear.top = {self.top} must lie above shear.bottom = {self.bottom}")
         if not math.isfinite(self.gamma):
             raise ValueError("shear.gamma must be a finite number")
         return self

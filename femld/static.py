@@ -44,7 +44,7 @@ def solve_static(model, q0=None, tol: float = 1e-10, max_iter: int = 50) -> Stat
         q = spla.spsolve(model.K.tocsc(), model.f)
         r = model.f - model.K @ q
         return StaticResult(np.atleast_1d(q), 1, float(np.linalg.norm(r)))
-    q = np.zeros(model.n_red) if q0 is None else np.array(q0, float)
+    q = model.initial_q() if q0 is None else np.array(q0, float)
     f = model.f
     scale = max(np.linalg.norm(f), np.linalg.norm(internal_force(model, np.zeros_like(q))), 1e-300)
     for it in range(1, max_iter + 1):

@@ -45,7 +45,8 @@ class State:
 
     @classmethod
     def initial(cls, model, ensemble: int, seed: int, q0: np.ndarray | None = None) -> State:
-        q = np.zeros((ensemble, model.n_red)) if q0 is None else np.array(q0, float, ndmin=2)
+        q0 = model.initial_q() if q0 is None else q0
+        q = np.array(q0, float, ndmin=2)
         if q.shape != (ensemble, model.n_red):
             q = np.broadcast_to(q, (ensemble, model.n_red)).copy()
         rng = np.random.Generator(np.random.PCG64(np.random.SeedSequence(seed)))

@@ -27,7 +27,15 @@ Stationary statistics on linear models (mode with rate ``lambda``):
 
 Cost: linear models factorise once (dense step matrices up to ``DENSE_MAX`` DOFs, sparse LU
 above); nonlinear models factorise ``C + theta dt K_t`` per ensemble member and step
-(batched dense LU for small models, sparse LU otherwise).
+(batched dense LU for small models, sparse LU otherwise) with ``tangent: per-member``
+(default).  ``tangent: shared`` linearises every member about the ensemble-mean state and
+refreshes that one factorisation every ``tangent_every`` steps (default 10): the step becomes
+one force evaluation plus one multi-right-hand-side triangular solve, which is what large
+networks need.  The difference ``K_t(q) - K_shared`` is then treated explicitly, so the step
+stays stable while the tangent grows by less than a factor ``1/theta`` between refreshes
+(use ``theta: 1`` for strongly stiffening networks); near an equilibrium state (a network
+held at a strain level) the shared tangent is the natural linearisation and the accuracy is
+that of the per-member scheme to first order in the thermal excursion.
 """
 
 from __future__ import annotations
@@ -52,12 +60,41 @@ class Implicit(Integrator):
     """Linearly implicit theta-method (see module docstring)."""
 
     name: ClassVar[str] = "implicit"
-    option_names: ClassVar[tuple[str, ...]] = ("theta", "stationary")
+    option_names: ClassVar[tuple[str, ...]] = ("theta", "stationary", "tangent", "tangent_every")
     DENSE_MAX: ClassVar[int] = 400
     BLOCK_FLOATS: ClassVar[int] = 2_000_000
 
-    def __init__(self, model, dt: float, theta: float = 0.5, stationary: str = "plain"):
-        super().__init__(model, dt, theta=theta, stationary=stationary)
+    def __init__(
+        self,
+        model,
+        dt: float,
+        theta: float = 0.5,
+        stationary: str = "plain",
+        tangent: str = "per-member",
+        tangent_every: int = 10,
+    ):
+        super().__init__(
+            model,
+            dt,
+            theta=theta,
+            stationary=stationary,
+            tangent=tangent,
+            tangent_every=tangent_every,
+        )
+        if tangent not in ("per-member", "shared"):
+            raise ModelError(
+                f"integrator.tangent = {tangent!r}; use 'per-member' (exact linearisation of "
+                "every member at every step) or 'shared' (one factorisation for the ensemble, "
+                "refreshed every tangent_every steps)"
+            )
+        if not (isinstance(tangent_every, int) and tangent_every >= 1):
+            raise ModelError(
+                f"integrator.tangent_every = {tangent_every!r}; give a whole number of steps >= 1"
+            )
+        self.shared = tangent == "shared"
+        self.tangent_every = int(tangent_every)
+        self._shared_lu = None
+        self._shared_step = -1
         if not 0.5 <= float(theta) <= 1.0:
             raise ModelError(
                 f"integrator.theta = {theta}; the implicit theta-method needs 0.5 <= theta <= 1 "
@@ -153,6 +190,7 @@ class Implicit(Integrator):
         self._C = C.toarray() if n <= self.DENSE_MAX else C.tocsc()
         self.dense = n <= self.DENSE_MAX
         self._fast = fast
+        self._quadratic = bool(getattr(model.elements, "quadratic_strain", True))
         self._Pfast = self._fast_lu = None
         if len(fast):
             K0 = self._ta.sparse(np.zeros((1, n)))[0].tocsc()[fast][:, fast]
@@ -213,18 +251,57 @@ class Implicit(Integrator):
             q = q + self._lu.solve(rhs).T
         return State(q=q, t=(state.step + n) * self.dt, step=state.step + n, rng=rng)
 
+    def _factor_shared(self, q: np.ndarray, step: int) -> None:
+        """Factorise ``C + w K_t(mean q)`` once for the whole ensemble."""
+        qm = q.mean(axis=0, keepdims=True)
+        w = self._w
+        if self.dense:
+            A = self._C + w[:, None] * self._ta.dense(qm)[0]
+            self._shared_lu = ("dense", sla.lu_factor(A))
+        else:
+            Kb = self._ta.sparse(qm)[0]
+            self._shared_lu = ("sparse", spla.splu((self._C + sp.diags(w) @ Kb).tocsc()))
+        self._shared_step = step
+
+    def _solve_shared(self, rhs: np.ndarray) -> np.ndarray:
+        kind, lu = self._shared_lu
+        if kind == "dense":
+            return sla.lu_solve(lu, rhs.T).T
+        return lu.solve(np.ascontiguousarray(rhs.T)).T
+
+    def _project_fast(self, q: np.ndarray) -> np.ndarray:
+        """Restore equilibrium of the drag-free DOFs (exact in one solve for quadratic U)."""
+        iters = 1 if self._quadratic else 8
+        for _ in range(iters):
+            r = self._fe.residual(q)
+            if self._Pfast is not None:
+                dq = r @ self._Pfast
+                q = q + dq
+                d = np.abs(dq[:, self._fast]).max()
+            else:
+                dqf = self._fast_lu.solve(np.ascontiguousarray(r[:, self._fast].T)).T
+                q[:, self._fast] += dqf
+                d = np.abs(dqf).max()
+            if d <= 1e-13 * max(1.0, np.abs(q).max()):
+                break
+        return q
+
     def _advance_nonlinear(self, state: State, n: int) -> State:
         q, rng = state.q, state.rng
         B = q.shape[0]
         w, rw = self._w, self._rhs_w
-        for _ in range(n):
+        for k in range(n):
+            step = state.step + k
             rhs = self._fe.residual(q) * rw
-            Kt = self._ta.dense(q) if self.dense else None
             if self.noisy:
                 z = rng.standard_normal((B, self.n_random))
                 rhs += z @ self._Sd.T if self.dense else (self._Sd @ z.T).T
-            if self.dense:
-                A = self._C + w[:, None] * Kt
+            if self.shared:
+                if self._shared_lu is None or step - self._shared_step >= self.tangent_every:
+                    self._factor_shared(q, step)
+                dq = self._solve_shared(rhs)
+            elif self.dense:
+                A = self._C + w[:, None] * self._ta.dense(q)
                 dq = np.linalg.solve(A, rhs[..., None])[..., 0]
             else:
                 Ws = sp.diags(w)
@@ -235,8 +312,6 @@ class Implicit(Integrator):
                     ]
                 )
             q = q + dq
-            if self._Pfast is not None:
-                q = q + self._fe.residual(q) @ self._Pfast
-            elif self._fast_lu is not None:
-                q[:, self._fast] += self._fast_lu.solve(self._fe.residual(q)[:, self._fast].T).T
+            if self._Pfast is not None or self._fast_lu is not None:
+                q = self._project_fast(q)
         return State(q=q, t=(state.step + n) * self.dt, step=state.step + n, rng=rng)

@@ -103,7 +103,9 @@ class Point:
     def n_elements(self) -> int:
         from ..scene import Filament
 
-        return sum(Filament.model_validate(f).total_elements for f in self.scene["model"]["filaments"])
+        return sum(
+            Filament.model_validate(f).total_elements for f in self.scene["model"]["filaments"]
+        )
 
     @property
     def ensemble(self) -> int:

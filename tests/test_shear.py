@@ -1,0 +1,196 @@
+"""Simple-shear protocol: supports, plate force, modulus, non-affinity, sweeps, bad input."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+
+import femld
+from femld.cli import main
+from femld.model import ModelError
+from femld.networks.shear import (
+    athermal_response,
+    linear_modulus,
+    regime_transitions,
+    sheared,
+    strain_sweep,
+)
+from femld.observables import nonaffinity, plate_force
+from femld.scene import Filament, Material, ModelSpec, RigidCrosslink, Scene, SimpleShear
+
+MAT = Material(EI=1.0, EA=1e3)
+
+
+def column(h=0.1, L=1.0, mat=MAT):
+    return ModelSpec(
+        filaments=[Filament(id="v", points=[[0, 0], [0, L]], element_size=h, material=mat)]
+    )
+
+
+def frame(h=0.1):
+    """Two columns joined by a beam at half height: the smallest network with a junction."""
+    fils = [
+        Filament(id="a", points=[[0, 0], [0, 0.5], [0, 1]], element_size=h, material=MAT),
+        Filament(id="b", points=[[1, 0], [1, 0.5], [1, 1]], element_size=h, material=MAT),
+        Filament(id="h", points=[[0, 0.5], [1, 0.5]], element_size=h, material=MAT),
+    ]
+    mid = fils[0].vertex_nodes()[1]
+    xl = [
+        RigidCrosslink(type="rigid", nodes=[("a", mid), ("h", "start")]),
+        RigidCrosslink(type="rigid", nodes=[("b", mid), ("h", "end")]),
+    ]
+    return ModelSpec(filaments=fils, crosslinks=xl)
+
+
+def test_protocol_clamps_bottom_and_moves_the_plate():
+    model = femld.Model.from_spec(sheared(frame(), 0.02))
+    sh = model.shear
+    assert np.allclose(model.X[sh.bottom, 1], 0.0) and np.allclose(model.X[sh.top, 1], 1.0)
+    assert len(sh.bottom) == 2 and len(sh.top) == 2
+    assert sh.height == 1.0 and sh.delta == pytest.approx(0.02)
+    x = model.full(model.initial_q()[None])[0]
+    nd = model.node_dofs
+    # the plate is displaced, the bottom fixed, and the start is the affine field
+    assert np.allclose(x[sh.top * nd], 0.02) and np.allclose(x[sh.bottom * nd], 0.0)
+    assert np.allclose(x[np.arange(len(model.X)) * nd], 0.02 * model.X[:, 1])
+    assert "simple shear (gamma = 0.02)" in model.terms
+
+
+def test_sway_column_plate_force_is_12EI_delta_over_L3():
+    """A clamped-clamped column whose top is moved sideways: F = 12 EI Delta / L^3 (linear)."""
+    for L in (1.0, 2.0):
+        G0 = linear_modulus(column(L=L))
+        # G0 = F / (gamma H^2) with Delta = gamma L, F = 12 EI gamma L / L^3
+        assert G0 == pytest.approx(12 * MAT.EI / L**4, rel=1e-10)
+
+
+def test_linear_modulus_is_the_small_strain_limit_of_the_athermal_response():
+    spec = frame()
+    G0 = linear_modulus(spec)
+    (g, F, afn, _), *_ = athermal_response(spec, [1e-6])
+    assert F / (g * 1.0**2) == pytest.approx(G0, rel=1e-5)
+    # strain hardening appears at finite strain (stretching of the tilted columns)
+    big = athermal_response(spec, [0.05, 0.1])
+    assert big[1][1] / (0.1 * G0) > big[0][1] / (0.05 * G0) > 1.0
+
+
+def test_plate_force_is_the_reaction_of_the_stiffness():
+    model = femld.Model.from_spec(sheared(frame(), 1e-3))
+    q = np.linalg.solve(model.K.toarray(), -model.P.T @ (model.K_full @ model.x0))
+    x = model.P @ q + model.x0
+    reaction = (model.K_full @ x)[model.shear.top * model.node_dofs].sum()
+    # for tiny strain the nonlinear internal force is the linear one
+    assert plate_force(model, x[None])[0] == pytest.approx(reaction, rel=1e-4)
+
+
+def test_nonaffinity_is_zero_for_affine_and_positive_otherwise():
+    model = femld.Model.from_spec(sheared(frame(), 0.01))
+    x_aff = model.affine_displacement()
+    assert nonaffinity(model, x_aff[None])[0] == pytest.approx(0.0, abs=1e-14)
+    (_, _, afn, _), *_ = athermal_response(frame(), [0.01])
+    assert 0.0 < afn < 1.0
+    model0 = femld.Model.from_spec(sheared(frame(), 0.0))
+    assert np.isnan(nonaffinity(model0, x_aff[None])[0])
+
+
+def test_shear_observables_from_yaml():
+    scene = Scene(model=sheared(frame(), 0.01), observe=["shear_force", "shear_stress"])
+    scene = Scene.from_yaml(scene.to_yaml())
+    q, summary = femld.solve_scene(scene)
+    F = summary["observables"]["shear_force"]["mean"]
+    assert summary["observables"]["shear_stress"]["mean"] == pytest.approx(F / 1.0**2)
+    assert F > 0
+
+
+def test_strain_sweep_table_thermal_and_athermal():
+    spec = frame(h=0.25).model_copy(update={"bath": femld.ThermalBath(kT=1e-3, xi=1.0)})
+    scene = Scene(
+        model=spec,
+        integrator=femld.IntegratorSpec(type="implicit", dt=2e-3, theta=1.0),
+        run=femld.RunSpec(t_end=0.1, burn_in=0.02, ensemble=4, seed=3),
+    )
+    table = strain_sweep(scene, [1e-3, 0.02])
+    assert len(table) == 2 and table.G0 == pytest.approx(linear_modulus(spec))
+    rows = table.rows()
+    assert set(rows[0]) == set(table.COLUMNS)
+    for r in rows:
+        assert np.isfinite(r["tau"]) and r["tau_sem"] > 0
+        assert r["tau_athermal"] == pytest.approx(r["gamma"] * table.G0, rel=0.05)
+    assert table.to_csv().splitlines()[0] == ",".join(table.COLUMNS)
+    tr = regime_transitions(table)
+    assert set(tr) == {"I_II", "II_III"}
+
+
+def test_shear_cli_writes_csv_and_json(tmp_path):
+    scene = Scene(model=frame(h=0.25))
+    path = tmp_path / "net.yaml"
+    path.write_text(scene.to_yaml())
+    rc = main(
+        ["shear", str(path), "--strains", "1e-3:1e-1:3", "--athermal-only", "--out", str(tmp_path)]
+    )
+    assert rc == 0
+    data = json.loads((tmp_path / "shear.json").read_text())
+    assert [round(r["gamma"], 6) for r in data["rows"]] == [0.001, 0.01, 0.1]
+    assert (tmp_path / "shear.csv").read_text().startswith("gamma,tau,tau_sem,afn")
+
+
+def test_bad_strain_list_is_rejected(tmp_path, capsys):
+    path = tmp_path / "net.yaml"
+    path.write_text(Scene(model=frame(h=0.25)).to_yaml())
+    assert main(["shear", str(path), "--strains", "0.1:0.01:3", "--out", str(tmp_path)]) == 2
+    assert "lo:hi:n" in capsys.readouterr().err
+
+
+def test_no_load_path_is_named():
+    fils = [
+        Filament(id="low", points=[[0, 0], [0, 0.4]], element_size=0.2, material=MAT),
+        Filament(id="high", points=[[1, 0.6], [1, 1]], element_size=0.2, material=MAT),
+    ]
+    with pytest.raises(ModelError, match="no load path"):
+        femld.Model.from_spec(ModelSpec(filaments=fils, shear=SimpleShear(gamma=0.01)))
+
+
+def test_floating_cluster_is_named():
+    fils = [
+        Filament(id="col", points=[[0, 0], [0, 1]], element_size=0.2, material=MAT),
+        Filament(id="loose", points=[[0.5, 0.3], [0.8, 0.6]], element_size=0.2, material=MAT),
+    ]
+    with pytest.raises(ModelError, match="'loose'.*float free"):
+        femld.Model.from_spec(ModelSpec(filaments=fils, shear=SimpleShear(gamma=0.01)))
+
+
+def test_shear_edge_without_nodes_is_named():
+    spec = ModelSpec(
+        filaments=column().filaments, shear=SimpleShear(gamma=0.01, bottom=-0.5, top=1.0)
+    )
+    with pytest.raises(ModelError, match="no node lies on the bottom edge"):
+        femld.Model.from_spec(spec)
+
+
+def test_shear_observable_without_shear_is_named():
+    scene = Scene(
+        model=column().model_copy(
+            update={"supports": [femld.Clamp(type="clamp", filament="v", at="start")]}
+        ),
+        observe=["shear_force"],
+    )
+    with pytest.raises(ModelError, match="simple-shear observable"):
+        femld.solve_scene(scene)
+
+
+def test_network_without_supports_names_its_rigid_modes(tmp_path, capsys):
+    path = tmp_path / "free.yaml"
+    path.write_text(Scene(model=frame(h=0.25)).to_yaml())
+    assert main(["validate", str(path)]) == 2
+    err = capsys.readouterr().err
+    assert "under-constrained" in err and "translation along" in err and "Traceback" not in err
+
+
+def test_conflicting_support_on_a_shear_edge_is_rejected():
+    spec = sheared(column(), 0.01).model_copy(
+        update={"supports": [femld.Hinge(type="hinge", filament="v", at="start")]}
+    )
+    with pytest.raises(ModelError, match="shear protocol supports its edges itself"):
+        femld.Model.from_spec(spec)
