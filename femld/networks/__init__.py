@@ -1,0 +1,28 @@
+"""Network generators: random Mikado networks and triangular lattices as ordinary model specs.
+
+Every generator returns a :class:`~femld.scene.ModelSpec` of filaments and rigid crosslinks (no
+supports, no bath unless given), so a network can be saved as YAML, edited and run like any
+scene::
+
+    from femld import Scene
+    from femld.networks import mikado, network_stats
+
+    spec = mikado(90, box=(3, 3), seed=1)
+    print(network_stats(spec))
+    Scene(model=spec).to_yaml()
+"""
+
+from .draw import draw_network, node_layout
+from .lattice import triangular_lattice, triangular_lattice_modulus
+from .mikado import NetworkStats, from_lines, mikado, network_stats
+
+__all__ = [
+    "mikado",
+    "from_lines",
+    "triangular_lattice",
+    "triangular_lattice_modulus",
+    "network_stats",
+    "NetworkStats",
+    "draw_network",
+    "node_layout",
+]
