@@ -10,7 +10,7 @@ STAMP  := $(VENV)/.installed
 $(STAMP): pyproject.toml
 	$(PYTHON) -m venv $(VENV)
 	$(PY) -m pip install --quiet --upgrade pip
-	$(PY) -m pip install --quiet -e ".[test,plot,sweep,record]"
+	$(PY) -m pip install --quiet -e ".[test,plot,sweep,record,validation]"
 	touch $(STAMP)
 
 demo: $(STAMP)

@@ -142,6 +142,10 @@ class Simulation:
 
     #: state finiteness is checked at least every this many steps
     CHECK_EVERY = 1000
+    #: up to this many free DOFs the run limits BLAS to one thread: the dense products and
+    #: solves of small models are far cheaper than the threads' start-up and contention
+    #: (measured 1.7 ms against 12 ms per implicit step of a 309-DOF network on 2 cores)
+    SINGLE_THREAD_MAX_DOFS = 4000
 
     def __init__(
         self,
@@ -165,7 +169,15 @@ class Simulation:
         return State.initial(self.model, self.run_spec.ensemble, self.run_spec.seed, q0)
 
     def run(self, state: State | None = None) -> Result:
-        """Run to ``t_end`` from ``state`` (default: undeformed, ``t = 0``)."""
+        """Run to ``t_end`` from ``state`` (default: :meth:`Model.initial_q`, ``t = 0``)."""
+        if self.model.n_red <= self.SINGLE_THREAD_MAX_DOFS:
+            from threadpoolctl import threadpool_limits
+
+            with threadpool_limits(limits=1, user_api="blas"):
+                return self._run(state)
+        return self._run(state)
+
+    def _run(self, state: State | None) -> Result:
         model, integ, spec = self.model, self.integrator, self.run_spec
         state = self.initial_state() if state is None else state
         every = spec.sample_every

@@ -1,0 +1,116 @@
+"""The source paper's network set-up (Figs. 5-10) as ready scenes, in reduced units.
+
+Reduced units: lengths in the mesh size ``L``, energies in ``kT``, drag ``xi = 1``, so time is
+in ``xi L^4 / (kT L)`` and the paper's dimensionless time is ``t* = pi^4 t EI / (xi L^4)``.
+The box is ``3L x 3L`` (``H = 3``); materials follow :mod:`femld.materials`:
+
+=================  =============  ==============  =====================================
+mesh size          EI / (kT L)    EA L / kT       material
+=================  =============  ==============  =====================================
+120 nm             100            1e6             F-ATP-actin (paper: Figs. 6, 7a, 9)
+1.2 um             10             1e7             F-ATP-actin (paper: Fig. 7b)
+120 nm             75             8.4e5           F-ADP-actin (paper: Fig. 10)
+=================  =============  ==============  =====================================
+
+Networks are Mikado networks of straight filaments of length ``2L`` cut at the box edges,
+pruned of dangling ends and of clusters that do not span the box, meshed with elements of at
+most ``L/4`` (132 elements for the default seed; the paper's network has 141).
+"""
+
+from __future__ import annotations
+
+import math
+
+from ..scene import IntegratorSpec, Material, ModelSpec, RunSpec, Scene, SimpleShear, ThermalBath
+from .mikado import mikado
+
+__all__ = [
+    "PAPER_MATERIALS",
+    "paper_material",
+    "paper_network",
+    "paper_scene",
+    "time_from_tstar",
+]
+
+#: (EI/(kT L), EA L/kT) by name, as in the paper's Figs. 7 and 10
+PAPER_MATERIALS = {
+    "ATP-120nm": (100.0, 1e6),
+    "ATP-1.2um": (10.0, 1e7),
+    "ADP-120nm": (75.0, 8.4e5),
+}
+
+
+def paper_material(name: str = "ATP-120nm") -> Material:
+    """Reduced :class:`~femld.scene.Material` of one of :data:`PAPER_MATERIALS`."""
+    try:
+        EI, EA = PAPER_MATERIALS[name]
+    except KeyError:
+        raise ValueError(
+            f"unknown paper material {name!r}; known: {', '.join(PAPER_MATERIALS)}"
+        ) from None
+    return Material(EI=EI, EA=EA)
+
+
+def time_from_tstar(tstar: float, EI: float, xi: float = 1.0, L: float = 1.0) -> float:
+    """Time ``t`` for the paper's dimensionless ``t* = pi^4 t EI / (xi L^4)``."""
+    return tstar * xi * L**4 / (math.pi**4 * EI)
+
+
+def paper_network(
+    seed: int = 2,
+    material: Material | str = "ATP-120nm",
+    n_filaments: int = 20,
+    filament_length: float = 2.0,
+    element_size: float = 0.25,
+    frame: str = "corotational",
+    element: str = "beam2d",
+    element_options: dict | None = None,
+) -> ModelSpec:
+    """A ``3L x 3L`` Mikado network under the simple-shear protocol (``gamma = 0``).
+
+    The bath is ``kT = 1``, ``xi = 1`` with fast axial motion and the consistent noise; use
+    ``spec.model_copy(update={"bath": None})`` for the athermal network.
+    """
+    mat = paper_material(material) if isinstance(material, str) else material
+    opts = {"frame": frame, **(element_options or {})}
+    return mikado(
+        n_filaments,
+        length=filament_length,
+        box=(3.0, 3.0),
+        seed=seed,
+        element_size=element_size,
+        material=mat,
+        bath=ThermalBath(kT=1.0, xi=1.0, noise="consistent"),
+        element=element,
+        element_options=opts,
+        shear=SimpleShear(gamma=0.0),
+    )
+
+
+def paper_scene(
+    network: ModelSpec,
+    tstar: float = 8.0,
+    steps: int = 400,
+    ensemble: int = 4,
+    seed: int = 0,
+    burn_in_fraction: float = 0.25,
+    sample_every: int = 2,
+) -> Scene:
+    """A thermal run of ``network`` for the paper's ``t*`` (default 8) with the implicit
+    integrator (``theta = 1``, tangent shared by the ensemble, refreshed every 5 steps)."""
+    EI = min(f.material.EI for f in network.filaments)
+    t_end = time_from_tstar(tstar, EI)
+    return Scene(
+        model=network,
+        integrator=IntegratorSpec(
+            type="implicit", dt=t_end / steps, theta=1.0, tangent="shared", tangent_every=5
+        ),
+        run=RunSpec(
+            t_end=t_end,
+            burn_in=burn_in_fraction * t_end,
+            ensemble=ensemble,
+            seed=seed,
+            sample_every=sample_every,
+        ),
+        observe=["shear_force", "shear_stress"],
+    )
