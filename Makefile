@@ -26,7 +26,7 @@ format: $(STAMP)
 	$(VENV)/bin/ruff check --fix femld tests examples benchmarks
 
 test: lint
-	HYPOTHESIS_PROFILE=ci $(PY) -m pytest -q
+	HYPOTHESIS_PROFILE=ci FEMLD_REQUIRE_VALIDATION=1 $(PY) -m pytest -q
 
 test-validate: $(STAMP)
 	HYPOTHESIS_PROFILE=ci $(PY) -m pytest -q -m validate

@@ -9,8 +9,17 @@ from __future__ import annotations
 
 import numpy as np
 import scipy.sparse as sp
+import scipy.sparse.linalg as spla
 
-__all__ = ["internal_force", "tangent_stiffness", "total_energy"]
+__all__ = [
+    "internal_force",
+    "tangent_stiffness",
+    "total_energy",
+    "ForceEvaluator",
+    "CondensedForce",
+    "FastEquilibrium",
+    "TangentAssembler",
+]
 
 
 def _element_dofs(model, q: np.ndarray) -> np.ndarray:
@@ -57,9 +66,10 @@ class ForceEvaluator:
     once (by exact polynomial probing of :meth:`axial_strain`), so that the residual is a few
     dense (small models) or sparse products in reduced coordinates:
 
-    .. math:: r = f - K_r q - c - G^Tig[EA\,dx\,arepsilon\,(a + H x)ig].
+    .. math:: r = f - K_r q - c - G^T\big[EA\,dx\,\varepsilon\,(a + H x)\big].
 
-    Other element types fall back to their own ``internal_force``.
+    Other element types, and elements whose strain is not quadratic (``quadratic_strain``
+    False: the co-rotational frame), fall back to their own ``internal_force``.
     """
 
     DENSE_MAX = 250_000  # entries of a dense operator before switching to sparse
@@ -76,7 +86,9 @@ class ForceEvaluator:
         self.G = G.toarray() if self.dense else G
         self.GT = self.G.T.copy() if self.dense else G.T.tocsr()
         self.f = model.f
-        self.quadratic = el.EA is None or getattr(el, "membrane", None) == "averaged"
+        self.quadratic = getattr(el, "quadratic_strain", True) and (
+            el.EA is None or getattr(el, "membrane", None) == "averaged"
+        )
         if not self.quadratic:
             return
         Kb = _block_diag(el.bending_stiffness())
@@ -145,31 +157,59 @@ def _probe_quadratic(el) -> tuple[np.ndarray, np.ndarray]:
 class CondensedForce(ForceEvaluator):
     r"""Slow-DOF force with the fast axial DOFs eliminated exactly (static condensation).
 
-    With the element strains ``eps = q_a A_a + g(s)`` linear in the fast axial DOFs ``a`` (their
-    Hessian ``M = A_a D A_a^T``, ``D = diag(EA dx)``, is constant) the axial equilibrium of
-    Eqs. 13-14 is solved in closed form,
+    With the element strains ``eps = q_a A_a + g(s)`` linear in the fast DOFs ``a``, and the
+    quadratic part ``q K_r q^T / 2`` of the energy coupling them through ``K_FF`` and ``K_FS``,
+    the Hessian ``M = K_FF + A_a D A_a^T`` (``D = diag(EA dx)``) is constant.  ``K_FF`` and
+    ``K_FS`` are zero for axial DOFs and nonzero for drag-free twist DOFs, through the torsion
+    and the twist-bend coupling.  The equilibrium of Eqs. 13-14 is then solved in closed form,
 
-    .. math:: a^* = (f_a - g D A_a^T) M^{-1}, \qquad
-              N = D\,\varepsilon = g R + n_0, \quad R = D - D A_a^T M^{-1} A_a D ,
+    .. math:: a^* = (f_a - c_a - s K_{SF} - g D A_a^T) M^{-1}, \qquad
+              N = D\,\varepsilon = g R + n_0 - s W, \quad R = D - D A_a^T M^{-1} A_a D ,
 
-    so the transverse force of Eq. 15/17 at ``(a*, s)`` costs one strain evaluation; ``a*`` is
-    reconstructed only when the state is read.  Identical to the paper's two-stage step.
+    with ``W = K_SF M^-1 A_a D``.  The slow force uses the Schur complement
+    ``K_SS - K_SF M^-1 K_FS`` and the extra term ``g W^T``.  So the transverse force of
+    Eq. 15/17 at ``(a*, s)`` costs one strain evaluation, and ``a*`` is reconstructed only when
+    the state is read.  Identical to the paper's two-stage step.
 
     The quadratic part of each element strain is written ``x^T H_e x / 2 = |y_e|^2 / 2`` with
     ``y_e = L_e^T x`` and ``H_e = L_e L_e^T`` (rank 4 in 2D, 8 in 3D), so a force evaluation is
     two products with precomputed operators: ``[lin | y] = s [A_s | L_s] + c`` and
-    ``r = b - s K_s - [N | N y] [A_s | L_s]^T``.
+    ``r = b - s K_s + g W^T - [N | N y] [A_s | L_s]^T``.
+
+    **Elements with a non-quadratic strain** (``quadratic_strain`` False, the co-rotational
+    frame): the axial equilibrium ``r_a(a, s) = 0`` has no closed form, and
+    :meth:`slow_residual` solves it by Newton's method on the fast block
+    (:class:`FastEquilibrium`), warm-started from the fast values of the previous call (or of
+    :meth:`warm_start`).  It then returns the slow residual and the fast values themselves in
+    place of the strains ``g``, and :meth:`fast_dofs` hands them back unchanged, so the
+    integrators use both paths alike.
+
+    Parameters
+    ----------
+    model : Model
+    fast : ndarray of int
+        Reduced indices of the fast (drag-free) DOFs.
+    strain_tol, max_iter : float, int
+        Newton tolerance and iteration cap of the non-quadratic path (see
+        :class:`FastEquilibrium`).
     """
 
-    def __init__(self, model, fast: np.ndarray):
+    def __init__(self, model, fast: np.ndarray, strain_tol: float = 1e-12, max_iter: int = 30):
         super().__init__(model)
+        n = model.n_red
+        F = np.asarray(fast, dtype=np.int64)
+        S = np.setdiff1d(np.arange(n), F)
+        self.fast, self.slow = F, S
+        self.generic = not getattr(model.elements, "quadratic_strain", True)
+        if self.generic:
+            if model.elements.EA is None:
+                raise ValueError("condensation needs extensible elements (material.EA)")
+            self.equilibrium = FastEquilibrium(model, F, strain_tol, max_iter)
+            self._q = None  # last state (B, n_red), the next Newton start
+            return
         if not (self.quadratic and self.stretch):
             raise ValueError("condensation needs the element-averaged membrane strain")
         el = model.elements
-        n = model.n_red
-        F = np.asarray(fast)
-        S = np.setdiff1d(np.arange(n), F)
-        self.fast, self.slow = F, S
         n_el, k = self.n_el, self.k
         a, H = _probe_quadratic(el)
         w, V = np.linalg.eigh(H)  # (n_el, k), (n_el, k, k)
@@ -196,19 +236,29 @@ class CondensedForce(ForceEvaluator):
         AF = GA[F]
         D = el.EA * el.length
         self.D = D
-        Minv = np.linalg.inv((AF * D) @ AF.T)
+        Kr = self.Kr.toarray() if sp.issparse(self.Kr) else self.Kr
+        KFF, KSF = Kr[np.ix_(F, F)], Kr[np.ix_(S, F)]
+        Minv = np.linalg.inv(KFF + (AF * D) @ AF.T)
         self.AFD = AF * D
         self.Minv = Minv
         self.R = np.diag(D) - self.AFD.T @ Minv @ self.AFD
-        self.fF = self.f[F]
+        self.fF = self.f[F] - self.c[F]
         self.n0 = self.fF @ Minv @ self.AFD
+        # fast DOFs with bending stiffness (drag-free twist) couple to the slow ones
+        self.coupled = bool(np.any(KSF))
+        self.KSF = KSF
+        KSF_Minv = KSF @ Minv  # (n_S, n_F)
+        W = KSF_Minv @ self.AFD  # (n_S, n_el)
+        self.WT = W.T.copy()
         # constants from the prescribed displacements x0
         self.lin0 = self.x0e @ Ab
         self.y0 = np.asarray(Lb.T @ self.x0e)
-        Kr = self.Kr.toarray() if sp.issparse(self.Kr) else self.Kr
-        KrSS = Kr[np.ix_(S, S)]
-        self.rhs_S = self.f[S] - self.c[S]
-        ops = sp.hstack([sp.csr_matrix(GA[S]), GL[S], sp.csr_matrix(KrSS)]).tocsr()
+        KrSS = Kr[np.ix_(S, S)] - KSF_Minv @ KSF.T
+        self.rhs_S = self.f[S] - self.c[S] - self.fF @ KSF_Minv.T
+        blocks = [sp.csr_matrix(GA[S]), GL[S], sp.csr_matrix(KrSS)]
+        if self.coupled:
+            blocks.append(sp.csr_matrix(W))
+        ops = sp.hstack(blocks).tocsr()
         self.n_lin, self.n_y = n_el, n_el * rank
         dense = ops.shape[0] * ops.shape[1] <= self.DENSE_MAX
         self.cond_dense = dense
@@ -230,20 +280,229 @@ class CondensedForce(ForceEvaluator):
     def _m(self, x, M):
         return x @ M if self.cond_dense else (M.T @ x.T).T
 
+    def warm_start(self, a: np.ndarray) -> None:
+        """Start the next Newton solve (non-quadratic path) from fast values ``a`` (B, n_fast).
+
+        Integrators call it with the fast values stored in the state, so that a run continued
+        from a state repeats the uninterrupted run exactly.  No effect on the quadratic path.
+        """
+        if not self.generic:
+            return
+        a = np.asarray(a, float)
+        q = np.zeros((a.shape[0], self.model.n_red))
+        q[:, self.fast] = a
+        self._q = q
+
     def slow_residual(self, s: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Force on the slow DOFs ``s`` (B, n_slow) at axial equilibrium, and the strains ``g``."""
+        """Force on the slow DOFs ``s`` (B, n_slow) at axial equilibrium, and the strains ``g``.
+
+        On the non-quadratic path the second value is the equilibrium fast DOFs (B, n_fast).
+        """
+        if self.generic:
+            B = s.shape[0]
+            if self._q is None or self._q.shape[0] != B:
+                q = np.zeros((B, self.model.n_red))
+            else:
+                q = self._q.copy()
+            q[:, self.slow] = s
+            q, r = self.equilibrium.solve(q)
+            self._q = q
+            return r[:, self.slow], q[:, self.fast]
         P = self._m(s, self.Op)
         nl, ny = self.n_lin, self.n_y
         y = P[:, nl : nl + ny] + self.y0
         g = P[:, :nl] + self.lin0 + self._m(y * y, self.Sr)
         N = g @ self.R + self.n0
+        ns = len(self.slow)
+        r = self.rhs_S - P[:, nl + ny : nl + ny + ns]
+        if self.coupled:
+            N = N - P[:, nl + ny + ns :]
+            r = r + g @ self.WT
         Ny = np.repeat(N, self.r, axis=-1) * y
-        r = self.rhs_S - P[:, nl + ny :] - self._m(np.concatenate([N, Ny], axis=-1), self.Back)
+        r = r - self._m(np.concatenate([N, Ny], axis=-1), self.Back)
         return r, g
 
-    def fast_dofs(self, g: np.ndarray) -> np.ndarray:
-        """Axial-equilibrium values of the fast DOFs for strains ``g`` (B, n_el)."""
-        return (self.fF - g @ self.AFD.T) @ self.Minv
+    def fast_dofs(self, g: np.ndarray, s: np.ndarray | None = None) -> np.ndarray:
+        """Equilibrium values of the fast DOFs for strains ``g`` (B, n_el) and slow DOFs ``s``
+        (B, n_slow); ``s`` is needed when the fast DOFs couple to the slow ones through the
+        bending stiffness (drag-free twist).
+
+        On the non-quadratic path ``g`` already holds them (see :meth:`slow_residual`).
+        """
+        if self.generic:
+            return g
+        rhs = self.fF - g @ self.AFD.T
+        if self.coupled:
+            if s is None:
+                raise ValueError("fast_dofs needs the slow DOFs s: the fast DOFs couple to them")
+            rhs = rhs - s @ self.KSF
+        return rhs @ self.Minv
+
+
+class FastEquilibrium:
+    r"""Newton's method for the equilibrium of the fast DOFs with the other DOFs frozen.
+
+    Solves ``r_F(q) = 0`` for ``q_F`` (``r = f - P^T grad U``, ``F`` the fast set) for every
+    ensemble member at once:
+
+    .. math:: q_F \leftarrow q_F + \alpha\, K_{FF}(q)^{-1}\, r_F(q),
+
+    with ``K_FF`` the exact tangent restricted to the fast block.  Used where the element energy
+    is not quadratic in the fast DOFs (the co-rotational frame); convergence is quadratic.
+
+    * The tangent of an iteration is kept for the next one while it contracts the residual
+      tenfold (an integrator's warm start is close, so ``K_FF`` barely changes); a member that
+      contracts less gets a fresh tangent.  A step of the integrators costs about four force
+      evaluations, two energy evaluations and one tangent.
+    * ``alpha`` starts at 1 and is halved until the energy decreases (Armijo) or, close to
+      equilibrium (residual below ``1e-6 EA``), the norm of ``r_F`` falls tenfold.  Where
+      ``K_FF`` is indefinite (far from equilibrium) the direction is ``(K_FF + mu I)^-1 r_F``
+      with ``mu`` shifting the spectrum positive.  The fast equilibrium is an energy minimum,
+      so a start far from it (a large prescribed rotation, a wild implicit step) converges
+      too.
+
+    A member has converged when ``max |r_F| <= strain_tol * max(EA)``: a fast residual is an
+    axial force, so this bounds the strain error by ``strain_tol`` (or when it has fallen to
+    ``1e-13`` of its starting value, the rounding floor of a start far off).  The test comes
+    before each update and converged members are left untouched, so a state already in
+    equilibrium comes back bit for bit (runs do not depend on how they are split).  Members
+    with non-finite DOFs are left as they are (a blow-up is the integrator's to report).
+
+    Parameters
+    ----------
+    model : Model
+    fast : ndarray of int
+        Reduced indices of the DOFs to equilibrate.
+    strain_tol : float
+        Tolerance on the strain (dimensionless), default ``1e-12``.
+    max_iter : int
+        Iteration cap; :class:`femld.static.ConvergenceError` is raised beyond it.
+    """
+
+    # fast DOFs up to which K_FF is factorised densely, batched over members; above, K_FF
+    # (banded: fast DOFs couple only along a segment) is cheaper by sparse LU
+    DENSE_MAX = 96
+    MIN_STEP = 2.0**-30  # smallest line-search factor
+    KEEP_MAX = 4_000_000  # floats of kept inverse tangents (B n_fast^2) before not keeping them
+
+    def __init__(self, model, fast: np.ndarray, strain_tol: float = 1e-12, max_iter: int = 30):
+        self.model = model
+        self.fast = np.asarray(fast, dtype=np.int64)
+        self.fe = ForceEvaluator(model)
+        self.ta = TangentAssembler(model, dofs=self.fast)
+        EA = model.elements.EA
+        self.tol = strain_tol * float(np.max(EA)) if EA is not None else strain_tol
+        self.near = 1e-6 * (float(np.max(EA)) if EA is not None else 1.0)
+        self.max_iter = int(max_iter)
+        self.dense = len(self.fast) <= self.DENSE_MAX
+        self.iterations = 0  # Newton updates of the last call (largest over members)
+        self._lus: list = []  # sparse path: last factor of K_FF per member
+
+    def _directions(self, q, rF, todo, err, prev, Kinv):
+        """Newton directions ``K_FF^-1 r_F`` of the members ``todo`` (reusing tangents)."""
+        if not self.dense:
+            # factorisations are kept across calls: an integrator's successive states are
+            # close, so the last factor usually still contracts the residual tenfold
+            if len(self._lus) != len(q):
+                self._lus = [None] * len(q)
+            fresh = todo[~(err[todo] <= 0.1 * prev[todo])]
+            fresh = np.union1d(fresh, [b for b in todo if self._lus[b] is None]).astype(int)
+            if fresh.size:
+                for b, K in zip(fresh, self.ta.sparse(q[fresh]), strict=True):
+                    self._lus[b] = spla.splu(K.tocsc())
+            return np.stack([self._lus[b].solve(rF[b]) for b in todo])
+        if Kinv is None:  # too many members to keep their inverses: a fresh tangent each time
+            return np.linalg.solve(self.ta.dense(q[todo]), rF[todo][..., None])[..., 0]
+        fresh = todo[~(err[todo] <= 0.1 * prev[todo])]
+        if fresh.size:
+            Kinv[fresh] = np.linalg.inv(self.ta.dense(q[fresh]))
+        return (Kinv[todo] @ rF[todo][..., None])[..., 0]
+
+    def _descent(self, q, rF, members):
+        """Directions ``(K_FF + mu I)^-1 r_F`` with ``mu`` making the matrix positive definite,
+        for members whose Newton direction is not a descent direction of the energy."""
+        K = (
+            self.ta.dense(q[members])
+            if self.dense
+            else np.stack([Kb.toarray() for Kb in self.ta.sparse(q[members])])
+        )
+        w, V = np.linalg.eigh(K)
+        mu = np.maximum(0.0, -w[:, :1]) + 1e-3 * np.abs(w).max(axis=1, keepdims=True)
+        Vr = np.einsum("bji,bj->bi", V, rF[members])
+        return np.einsum("bij,bj->bi", V, Vr / (w + mu))
+
+    def solve(self, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Equilibrated states (B, n_red) and their residuals ``r(q)`` (B, n_red).
+
+        ``q`` is not modified; its fast entries are the Newton start.
+        """
+        q = np.array(q, dtype=float, ndmin=2)
+        F = self.fast
+        r = self.fe.residual(q)
+        E = None  # energies of q, evaluated only when a line search needs them
+        keep = self.dense and len(q) * len(F) ** 2 <= self.KEEP_MAX
+        Kinv = np.empty((len(q), len(F), len(F))) if keep else None
+        # previous error; zero forces a fresh tangent at first (the sparse path starts from
+        # its kept factors and refreshes those that do not contract)
+        prev = np.zeros(len(q)) if self.dense else np.full(len(q), np.inf)
+        tol = None
+        for it in range(self.max_iter + 1):
+            rF = r[:, F]
+            err = np.abs(rF).max(axis=1) if len(F) else np.zeros(len(q))
+            if tol is None:
+                # rounding floor: forces ~1e16 times the starting residual cannot be resolved
+                # (only reached from absurd states; an integrator's start is close)
+                tol = np.maximum(self.tol, 1e-13 * np.where(np.isfinite(err), err, 0.0))
+            todo = np.flatnonzero(np.isfinite(err) & (err > tol))
+            if todo.size == 0:
+                self.iterations = it
+                return q, r
+            if it == self.max_iter:
+                from .static import ConvergenceError
+
+                raise ConvergenceError(
+                    f"fast-DOF equilibrium: Newton did not converge in {self.max_iter} "
+                    f"iterations (largest fast residual {err[todo].max():.3g}, tolerance "
+                    f"{tol[todo].max():.3g}); the state may be far from axial equilibrium or "
+                    "unstable"
+                )
+            da = self._directions(q, rF, todo, err, prev, Kinv)
+            prev = err
+            # r = -dE/dq: da descends the energy iff r . da > 0; else K_FF is indefinite there
+            slope = np.einsum("bi,bi->b", rF[todo], da)
+            bad = ~(slope > 0)
+            if bad.any():
+                da[bad] = self._descent(q, rF, todo[bad])
+                slope[bad] = np.einsum("bi,bi->b", rF[todo[bad]], da[bad])
+                prev[todo[bad]] = 0.0
+            norm0 = np.linalg.norm(rF[todo], axis=1)
+            alpha = np.ones(len(todo))
+            while True:
+                qt = q.copy()
+                qt[np.ix_(todo, F)] += alpha[:, None] * da
+                # the whole batch, not the rows in ``todo``: a member's residual must not
+                # depend on which other members are still iterating (the rounding of batched
+                # products can)
+                rt = self.fe.residual(qt)
+                norm_t = np.linalg.norm(rt[np.ix_(todo, F)], axis=1)
+                # close to equilibrium (strain-sized residual below 1e-6) a tenfold smaller
+                # residual is Newton's own convergence, accepted without the energy; otherwise
+                # an Armijo decrease of the energy or, where the energy change drowns in
+                # rounding, a smaller residual
+                ok = (norm0 <= self.near) & (norm_t < 0.1 * norm0)
+                Et = None
+                if not ok.all():
+                    if E is None:
+                        E = total_energy(self.model, q)
+                    Et = total_energy(self.model, qt)
+                    flat = np.abs(Et[todo] - E[todo]) <= 1e-12 * np.abs(E[todo])
+                    ok |= (Et[todo] <= E[todo] - 1e-4 * alpha * slope) | (flat & (norm_t < norm0))
+                if ok.all() or alpha.min() < self.MIN_STEP:
+                    break
+                alpha[~ok] *= 0.5
+                prev[todo[~ok]] = 0.0  # and a fresh tangent next time
+            q, r, E = qt, rt, Et
+        raise AssertionError("unreachable")
 
 
 class TangentAssembler:
@@ -252,13 +511,16 @@ class TangentAssembler:
     The map ``vec(K_e) -> vec(K_t)`` is linear and fixed, so it is precomputed once as the
     sparse matrix ``Q`` (one column per element-matrix entry); a batch of tangents is then one
     sparse-dense product.  ``dense`` gives (B, n, n) arrays; :meth:`sparse` gives one CSR
-    matrix per member with a shared sparsity pattern.
+    matrix per member with a shared sparsity pattern.  With ``dofs`` the assembler builds only
+    the block ``K_t[dofs][:, dofs]`` (n = len(dofs)).
     """
 
-    def __init__(self, model):
+    def __init__(self, model, dofs: np.ndarray | None = None):
         self.model = model
         G = model.element_gather.tocsr()
-        n = model.n_red
+        if dofs is not None:  # only the block of these reduced DOFs (rows and columns)
+            G = G[:, np.asarray(dofs, dtype=np.int64)].tocsr()
+        n = G.shape[1]
         k = 2 * model.node_dofs
         n_el = model.n_elements
         nnz = np.diff(G.indptr)
@@ -282,18 +544,31 @@ class TangentAssembler:
                 rr.append(cols[ri[keep], p] * n + cols[rj[keep], q])
                 cc.append(entry[keep])
                 vv.append(v[keep])
-        Q = sp.csr_matrix(
-            (np.concatenate(vv), (np.concatenate(rr), np.concatenate(cc))),
-            shape=(n * n, n_el * k * k),
+        # rows of Q are the nonzeros of K_t only (flat keys row * n + col, made unique), so
+        # the set-up memory is O(nnz), not O(n^2) as an (n*n)-row matrix would need
+        keys = np.concatenate(rr)
+        self.pattern, slot = np.unique(keys, return_inverse=True)  # flat (row, col), sorted
+        self.Qp = sp.csr_matrix(
+            (np.concatenate(vv), (slot.ravel(), np.concatenate(cc))),
+            shape=(len(self.pattern), n_el * k * k),
         )
-        self.pattern = np.flatnonzero(np.diff(Q.indptr) > 0)  # flat (row, col) of nonzeros
-        self.Qp = Q[self.pattern].tocsr()
         self.n = n
         self.fe = ForceEvaluator(model)
+        # element DOF positions that reach the block: an element type that can compute only
+        # those columns of its tangent (tangent_stiffness_columns) is asked for them alone
+        self.columns = None
+        if dofs is not None:
+            pos = np.unique(np.flatnonzero(np.diff(G.indptr) > 0) % k)
+            if len(pos) < k and hasattr(model.elements, "tangent_stiffness_columns"):
+                self.columns = pos
 
     def element_tangents(self, q: np.ndarray) -> np.ndarray:
         """Element tangents (B, n_el * k * k) at reduced states ``q`` (B, n)."""
-        Ke = self.model.elements.tangent_stiffness(self.fe.element_dofs(q))
+        el, xe = self.model.elements, self.fe.element_dofs(q)
+        if self.columns is not None:
+            Ke = el.tangent_stiffness_columns(xe, self.columns)
+        else:
+            Ke = el.tangent_stiffness(xe)
         return Ke.reshape(q.shape[0], -1)
 
     def dense(self, q: np.ndarray) -> np.ndarray:

@@ -230,7 +230,7 @@ class Model:
                 else:  # a welded node sees the elements of every filament that meets there
                     node_trans[node] = _axial_first(normals, m_adj[node])
                 # a welded node carries the rotations of every element that meets there
-                node_rot[node] = _span(np.concatenate([brot[e] for e in m_adj[node]]))
+                node_rot[node] = _rotation_basis(brot, elements.tangent, m_adj[node])
         x0 = np.zeros(n_full)
         fixed_t = np.zeros(n_nodes, bool)
         fixed_r = np.zeros(n_nodes, bool)
@@ -318,11 +318,21 @@ class Model:
                 node = int(m.nodes[_node_index(ld.at, m)])
                 f_full[node * nd + np.array(trans)] += np.asarray(ld.force, float)
                 if ld.moment is not None:
+                    if dim != 2:
+                        raise ModelError(
+                            f"model.loads: point load on {ld.filament!r} gives a scalar moment, "
+                            "which is defined for 2D models only; drop it in 3D"
+                        )
                     f_full[node * nd + rots[0]] += ld.moment
 
         terms = ["bending"]
+        corot = spec.element_options.get("frame", "fixed") == "corotational"
         if not linear:
-            terms.append("stretching (von Karman strain)")
+            terms.append(
+                "stretching, co-rotational frame (large rotations)"
+                if corot
+                else "stretching (von Karman strain)"
+            )
         if bath is not None:
             terms.append(f"thermal noise ({bath.noise})")
             if not linear and xi_ax > 0:
@@ -637,7 +647,18 @@ class Model:
             f"{len(self.filaments)} filament(s), dimension {self.dimension})",
             f"DOFs: {self.n_full} full, {self.n_red} free after supports"
             + (" (axial directions eliminated: inextensible linear path)" if self.linear else ""),
-            f"path: {'linear small-deflection' if self.linear else 'nonlinear (von Karman)'}",
+            "path: "
+            + (
+                "linear small-deflection"
+                if self.linear
+                else "nonlinear ("
+                + (
+                    "co-rotational"
+                    if self.spec.element_options.get("frame") == "corotational"
+                    else "von Karman"
+                )
+                + ")"
+            ),
             "active physics terms: " + ", ".join(self.terms),
         ]
 
@@ -664,6 +685,20 @@ def _span(vectors: np.ndarray, tol: float = 1e-9) -> list[np.ndarray]:
     if rank == 1:
         return [vectors[0] / np.linalg.norm(vectors[0])]
     return list(Vt[:rank])
+
+
+def _rotation_basis(brot: np.ndarray, tangents: np.ndarray, adj: list[int]) -> list[np.ndarray]:
+    """Orthonormal rotation basis of a node: the span of the adjacent elements' rotation
+    directions.  When they span every rotation (elements that resist torsion) on a straight
+    run (all adjacent tangents parallel), the common tangent comes first: it is the twist,
+    which carries no drag, so it must be a DOF of its own (``Model.frictionless_dofs``)."""
+    basis = _span(np.concatenate([brot[e] for e in adj]))
+    if len(basis) < brot.shape[-1] or brot.shape[-1] != tangents.shape[-1]:
+        return basis
+    t = tangents[adj]
+    if not np.all(np.abs(np.abs(t @ t[0]) - 1.0) < 1e-9) or np.abs(t[0]).max() > 1.0 - 1e-12:
+        return basis  # a kink (no drag-free rotation) or a coordinate axis (already in basis)
+    return [t[0], *_null_space(t[:1], 1e-12).T]
 
 
 def _axial_first(normals: np.ndarray, adj: list[int]) -> list[np.ndarray]:

@@ -92,7 +92,14 @@ class Registry:
 
 
 elements = Registry(
-    "element type", "femld.elements", ("femld.elements.beam2d", "femld.elements.beam3d")
+    "element type",
+    "femld.elements",
+    (
+        "femld.elements.beam2d",
+        "femld.elements.beam3d",
+        "femld.elements.beam2d_twistbend",
+        "femld.elements.beam3d_twistbend",
+    ),
 )
 integrators = Registry(
     "integrator",

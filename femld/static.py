@@ -47,6 +47,17 @@ def solve_static(model, q0=None, tol: float = 1e-10, max_iter: int = 50) -> Stat
     q = model.initial_q() if q0 is None else np.array(q0, float)
     f = model.f
     scale = max(np.linalg.norm(f), np.linalg.norm(internal_force(model, np.zeros_like(q))), 1e-300)
+    eq = None
+    if len(model.axial_dofs) and not getattr(model.elements, "quadratic_strain", True):
+        from .assembly import FastEquilibrium
+
+        # co-rotational frame: the energy is not quadratic in the stiff axial DOFs, and a
+        # Newton step that bends the filament stretches it by O(step^2); re-equilibrating
+        # the axial DOFs at every trial point keeps the line search on the bending energy
+        # (from the straight state the plain search stalls once EA L^2 / EI >~ 1e6)
+        eq = FastEquilibrium(model, model.axial_dofs)
+        # at large rotations the axial forces carry a rounding floor of ~1e-16 EA per DOF
+        scale = max(scale, 1e-4 * float(np.max(model.elements.EA)))
     for it in range(1, max_iter + 1):
         r = f - internal_force(model, q)
         rn = np.linalg.norm(r)
@@ -57,6 +68,12 @@ def solve_static(model, q0=None, tol: float = 1e-10, max_iter: int = 50) -> Stat
         alpha = 1.0
         while alpha > 1e-6:
             qn = q + alpha * dq
+            if eq is not None:
+                try:
+                    qn = eq.solve(qn[None])[0][0]
+                except ConvergenceError:
+                    alpha *= 0.5
+                    continue
             if (
                 total_energy(model, qn) <= E0 + 1e-12 * abs(E0)
                 or np.linalg.norm(f - internal_force(model, qn)) < rn

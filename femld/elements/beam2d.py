@@ -28,6 +28,37 @@ Membrane strain (element option ``membrane``):
     the strain is integrated pointwise with 5-point Gauss quadrature (exact for the degree-8
     integrand), the literal discretisation of Eq. 12.
 
+Element frame (element option ``frame``):
+
+``fixed`` (default)
+    the paper's fixed reference frame above: ``T`` is built once from the reference tangent and
+    the strain is the von Karman strain in that frame.  Accurate while the element rotates by
+    small angles only: a rigid rotation by ``beta`` leaves the strain
+    ``cos(beta) - 1 + sin(beta)^2 / 2 + (beta - sin(beta))^2 / 10`` (about ``-beta^4 / 8``)
+    and the bending energy of the local rotations ``beta - sin(beta)``.
+``corotational``
+    the element's own rotation is taken out exactly.  With reference nodes ``X1, X2``, reference
+    chord ``c0 = X2 - X1`` of length ``l0`` and node displacements ``d1, d2``, the current chord
+    is ``c = c0 + d2 - d1``, ``l = |c|``, ``e = c / l``, ``n = (-e_y, e_x)``; the chord rotation
+    ``beta = atan2(c0 x c, c0 . c)`` (exact for ``|beta| < pi``) and the local rotations
+    ``phi_i = theta_i - beta`` describe a shallow beam in the chord frame whose Hermite
+    deflection has zero end values.  Its element-averaged membrane strain and energy are
+
+    .. math::
+        \varepsilon = \frac{l - l_0}{l_0}
+            + \frac{2\varphi_1^2 - \varphi_1\varphi_2 + 2\varphi_2^2}{30}, \qquad
+        U_e = \frac{EA\,l_0}{2}\varepsilon^2
+            + \frac{EI}{l_0}\,(2\varphi_1^2 + 2\varphi_1\varphi_2 + 2\varphi_2^2) .
+
+    A rigid motion of any size (``|beta| < pi``) costs no energy.  To second order in the
+    DOFs ``U_e`` equals the fixed-frame averaged energy (the two differ at third order), and at
+    the reference state the tangent is the fixed frame's linear stiffness.  Needs ``EA`` and
+    implies the averaged membrane strain (``membrane: full`` is rejected).  The strain is not
+    quadratic in the DOFs (:attr:`Beam2D.quadratic_strain` is False), which the solvers read.
+    Friction, loads and the constant reference matrices stay those of the reference frame: the
+    drag does not rotate with the element, an approximation valid while the rotation changes
+    the drag little.
+
 Units: ``EI`` [energy length], ``EA`` [force], ``xi`` [force time / length^2].
 Spatial error: Hermite cubics are nodally exact for the linear static beam under point and
 uniform loads; energies converge as ``O(dx^2)`` in the curvature for smooth loads.
@@ -42,7 +73,7 @@ import numpy as np
 from .. import registry
 from .base import ElementBatch, gauss_legendre
 
-__all__ = ["Beam2D", "hermite_matrices"]
+__all__ = ["Beam2D", "hermite_matrices", "frame_options"]
 
 _AX = np.array([0, 3])
 _TR = np.array([1, 2, 4, 5])
@@ -91,6 +122,34 @@ def hermite_matrices(h: np.ndarray) -> dict[str, np.ndarray]:
     return {"bend": bend, "mass": mass, "geom": geom, "load": load}
 
 
+def frame_options(options: dict, EA: np.ndarray | None) -> tuple[str, str]:
+    """Validated ``(frame, membrane)`` element options (shared by ``beam2d`` and ``beam3d``).
+
+    ``frame`` is ``fixed`` (default) or ``corotational``; ``membrane`` is ``averaged``
+    (default) or ``full``.  The co-rotational frame needs ``EA`` and uses the averaged strain.
+    """
+    frame = options.get("frame", "fixed")
+    if frame not in ("fixed", "corotational"):
+        raise ValueError(f"element_options.frame = {frame!r}; use 'fixed' or 'corotational'")
+    membrane = options.get("membrane", "averaged")
+    if membrane not in ("averaged", "full"):
+        raise ValueError(f"element_options.membrane = {membrane!r}; use 'averaged' or 'full'")
+    if frame == "corotational":
+        if EA is None:
+            raise ValueError(
+                "element_options.frame = corotational needs material.EA (the co-rotational "
+                "element is extensible: it measures the chord length); give material.EA or use "
+                "frame: fixed for the linear inextensible path"
+            )
+        if membrane != "averaged":
+            raise ValueError(
+                "element_options.membrane = full cannot be combined with frame = corotational: "
+                "the co-rotational element uses the element-averaged membrane strain only; "
+                "drop membrane or set it to 'averaged'"
+            )
+    return frame, membrane
+
+
 def hermite_slopes(h: np.ndarray, s: np.ndarray) -> np.ndarray:
     """``dN/dx`` of the four Hermite functions at reference points ``s`` in [0, 1].
 
@@ -118,14 +177,11 @@ class Beam2D(ElementBatch):
     node_dofs: ClassVar[int] = 3
     translation_dofs: ClassVar[tuple[int, ...]] = (0, 1)
     rotation_dofs: ClassVar[tuple[int, ...]] = (2,)
-    option_names: ClassVar[tuple[str, ...]] = ("membrane",)
+    option_names: ClassVar[tuple[str, ...]] = ("membrane", "frame")
 
     def __init__(self, X1, X2, EI, EA, options=None, material=None):
         super().__init__(X1, X2, EI, EA, options, material)
-        membrane = self.options.get("membrane", "averaged")
-        if membrane not in ("averaged", "full"):
-            raise ValueError(f"element_options.membrane = {membrane!r}; use 'averaged' or 'full'")
-        self.membrane = membrane
+        self.frame, self.membrane = frame_options(self.options, self.EA)
         c, s = self.tangent[:, 0], self.tangent[:, 1]
         T = np.zeros((self.n_el, 6, 6))
         for o in (0, 3):
@@ -138,6 +194,15 @@ class Beam2D(ElementBatch):
         self._h = hermite_matrices(self.length)
         self._sg, self._wg = gauss_legendre(5)
         self._Bg = hermite_slopes(self.length, self._sg)  # (n_el, 5, 4)
+
+    @property
+    def quadratic_strain(self) -> bool:
+        """True when :meth:`axial_strain` is exactly quadratic in the element DOFs.
+
+        The fixed frame's strain is (the solvers then read it off once and evaluate forces as
+        dense products); the co-rotational strain is not, so they call the element methods.
+        """
+        return self.frame == "fixed"
 
     # -- helpers ---------------------------------------------------------------------------------
     def _to_global(self, Kl: np.ndarray) -> np.ndarray:
@@ -194,6 +259,91 @@ class Beam2D(ElementBatch):
         fl[:, _AX] = 0.5 * self.length[:, None]
         return np.einsum("eji,ej->ei", self.T, fl)[:, None, :]
 
+    # -- co-rotational frame -----------------------------------------------------------------------
+    def _cr_state(self, xe: np.ndarray) -> dict[str, np.ndarray]:
+        """Chord kinematics, strain and the energy's derivatives in ``g = (l, phi_1, phi_2)``.
+
+        ``N = dU/dl = EA eps`` is the axial force and ``M_i = dU/dphi_i`` the end moments in the
+        chord frame.
+        """
+        c0 = self.X2 - self.X1
+        dc = xe[..., 3:5] - xe[..., 0:2]
+        c = c0 + dc
+        l = np.sqrt(c[..., 0] ** 2 + c[..., 1] ** 2)
+        e = c / l[..., None]
+        n = np.stack([-e[..., 1], e[..., 0]], axis=-1)
+        l0, EA, EI = self.length, self.EA, self.EI
+        # l - l0, c0 x c and c0 . c from the chord change dc: no cancellation of the O(l0^2)
+        # parts, so the strain and beta keep full relative accuracy for small displacements
+        # (l - l0 from |c| has an absolute error ~1e-16 l0, i.e. a force floor ~1e-16 EA)
+        c0dc = c0[:, 0] * dc[..., 0] + c0[:, 1] * dc[..., 1]
+        dl = (2 * c0dc + dc[..., 0] ** 2 + dc[..., 1] ** 2) / (l + l0)
+        # atan2 of (cross, dot) rather than a difference of two angles: no branch cut near
+        # beta = 0 whatever the reference direction, exact up to |beta| < pi
+        beta = np.arctan2(c0[:, 0] * dc[..., 1] - c0[:, 1] * dc[..., 0], l0**2 + c0dc)
+        p1, p2 = xe[..., 2] - beta, xe[..., 5] - beta
+        eps = dl / l0 + (2 * p1**2 - p1 * p2 + 2 * p2**2) / 30.0
+        Nl0 = EA * l0 * eps
+        M1 = Nl0 * (4 * p1 - p2) / 30.0 + (EI / l0) * (4 * p1 + 2 * p2)
+        M2 = Nl0 * (4 * p2 - p1) / 30.0 + (EI / l0) * (4 * p2 + 2 * p1)
+        return {
+            "l": l,
+            "e": e,
+            "n": n,
+            "p1": p1,
+            "p2": p2,
+            "eps": eps,
+            "N": EA * eps,
+            "M1": M1,
+            "M2": M2,
+        }
+
+    def _cr_energy(self, xe: np.ndarray) -> np.ndarray:
+        k = self._cr_state(xe)
+        p1, p2, l0 = k["p1"], k["p2"], self.length
+        Ub = (self.EI / l0) * (2 * p1**2 + 2 * p1 * p2 + 2 * p2**2)
+        return 0.5 * self.EA * l0 * k["eps"] ** 2 + Ub
+
+    def _cr_force(self, xe: np.ndarray) -> np.ndarray:
+        k = self._cr_state(xe)
+        # dphi_i/dd2 = -dbeta/dd2 = -n/l, dl/dd2 = e; node 1 takes the opposite sign
+        f2 = k["N"][..., None] * k["e"] - ((k["M1"] + k["M2"]) / k["l"])[..., None] * k["n"]
+        return np.concatenate([-f2, k["M1"][..., None], f2, k["M2"][..., None]], axis=-1)
+
+    def _cr_tangent(self, xe: np.ndarray) -> np.ndarray:
+        k = self._cr_state(xe)
+        l, e, n, p1, p2 = k["l"], k["e"], k["n"], k["p1"], k["p2"]
+        l0, EA, EI = self.length, self.EA, self.EI
+        nl = n / l[..., None]
+        zero, one = np.zeros_like(l), np.ones_like(l)
+        # J = dg/dx, rows (l, phi_1, phi_2), columns (d1, theta1, d2, theta2)
+        J = np.stack(
+            [
+                np.concatenate([-e, zero[..., None], e, zero[..., None]], axis=-1),
+                np.concatenate([nl, one[..., None], -nl, zero[..., None]], axis=-1),
+                np.concatenate([nl, zero[..., None], -nl, one[..., None]], axis=-1),
+            ],
+            axis=-2,
+        )
+        a = np.stack([one / l0, (4 * p1 - p2) / 30.0, (4 * p2 - p1) / 30.0], axis=-1)
+        EAl0 = EA * l0
+        HU = EAl0[:, None, None] * (a[..., :, None] * a[..., None, :])
+        Hq = np.array([[4.0, -1.0], [-1.0, 4.0]]) / 30.0
+        Hb = np.array([[4.0, 2.0], [2.0, 4.0]])
+        HU[..., 1:, 1:] += (EAl0 * k["eps"])[..., None, None] * Hq + (EI / l0)[:, None, None] * Hb
+        K = np.swapaxes(J, -1, -2) @ (HU @ J)
+        # sum_k dU/dg_k d2g_k/dx2: d2l/dc2 = n n^T / l, d2phi_i/dc2 = (n e^T + e n^T) / l^2
+        ne = n[..., :, None] * e[..., None, :]
+        G = (k["N"] / l)[..., None, None] * (n[..., :, None] * n[..., None, :]) + (
+            (k["M1"] + k["M2"]) / l**2
+        )[..., None, None] * (ne + np.swapaxes(ne, -1, -2))
+        t1, t2 = np.array([0, 1]), np.array([3, 4])
+        K[..., t1[:, None], t1[None, :]] += G
+        K[..., t2[:, None], t2[None, :]] += G
+        K[..., t1[:, None], t2[None, :]] -= G
+        K[..., t2[:, None], t1[None, :]] -= G
+        return K
+
     # -- finite deflection -------------------------------------------------------------------------
     def _strain_parts(self, xl: np.ndarray):
         d = xl[..., _TR]
@@ -201,12 +351,16 @@ class Beam2D(ElementBatch):
         return d, du
 
     def axial_strain(self, xe: np.ndarray) -> np.ndarray:
+        if self.frame == "corotational":
+            return self._cr_state(xe)["eps"]
         xl = self._local(xe)
         d, du = self._strain_parts(xl)
         Gd = np.einsum("eij,...ej->...ei", self._h["geom"], d)
         return du + 0.5 * np.einsum("...ei,...ei->...e", d, Gd) / self.length
 
     def energy(self, xe: np.ndarray) -> np.ndarray:
+        if self.frame == "corotational":
+            return self._cr_energy(xe)
         xl = self._local(xe)
         d, du = self._strain_parts(xl)
         Ub = 0.5 * self.EI * np.einsum("...ei,eij,...ej->...e", d, self._h["bend"], d)
@@ -220,6 +374,8 @@ class Beam2D(ElementBatch):
         return Ub + 0.5 * self.EA * self.length * np.einsum("g,...eg->...e", self._wg, eps**2)
 
     def internal_force(self, xe: np.ndarray) -> np.ndarray:
+        if self.frame == "corotational":
+            return self._cr_force(xe)
         xl = self._local(xe)
         d, du = self._strain_parts(xl)
         fl = np.zeros_like(xl)
@@ -244,6 +400,8 @@ class Beam2D(ElementBatch):
         return np.einsum("eji,...ej->...ei", self.T, fl)
 
     def tangent_stiffness(self, xe: np.ndarray) -> np.ndarray:
+        if self.frame == "corotational":
+            return self._cr_tangent(xe)
         xl = self._local(xe)
         d, du = self._strain_parts(xl)
         K = np.zeros(xl.shape + (6,))

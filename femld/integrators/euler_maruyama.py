@@ -16,7 +16,11 @@ element and no drag when ``xi_axial = 0``) and the *slow* rest ``s``.  Each step
 
 1. solves axial equilibrium with the deflections frozen (Eqs. 13-14),
    ``a* = a + H_aa^-1 r_a(q)`` with ``r = f - grad U``; ``U`` is quadratic in ``a`` with the
-   constant Hessian ``H_aa = EA/dx`` (assembled), factorised once, so one solve is exact;
+   constant Hessian ``H_aa = EA/dx`` (assembled), factorised once, so one solve is exact.
+   With the co-rotational frame (``element_options: {frame: corotational}``) ``U`` is not
+   quadratic in ``a``: the equilibrium is solved by Newton's method on the fast block,
+   warm-started from the previous step, to a strain error below ``1e-12``
+   (:class:`femld.assembly.CondensedForce`, :class:`femld.assembly.FastEquilibrium`);
 2. computes the transverse velocity from Eq. 15/17, ``C_ss s' = r_s(q*) + F_s``, with
    ``a' = 0`` (Eq. 16);
 3. updates ``s <- s + dt s'`` (Eq. 18).
@@ -49,6 +53,10 @@ from ..noise import noise_generator
 from .base import Integrator, StabilityError, State, advance_linear_chain
 
 __all__ = ["EulerMaruyama", "explicit_stability_limit"]
+
+
+def _quadratic_strain(model) -> bool:
+    return bool(getattr(model.elements, "quadratic_strain", True))
 
 
 def explicit_stability_limit(K, C) -> float:
@@ -130,7 +138,9 @@ class EulerMaruyama(Integrator):
         fast = model.fast_axial
         self._fe = ForceEvaluator(model)
         self._cond = None
-        if len(fast) and self._fe.quadratic:
+        # quadratic strain: closed-form condensation; non-quadratic (co-rotational frame):
+        # Newton on the fast block at every force evaluation (CondensedForce does both)
+        if len(fast) and (self._fe.quadratic or not _quadratic_strain(model)):
             from ..assembly import CondensedForce
 
             self._cond = CondensedForce(model, fast)
@@ -173,6 +183,7 @@ class EulerMaruyama(Integrator):
         cond, rng = self._cond, state.rng
         # contiguous, so that the rounding of every step is independent of how the run is split
         s = np.ascontiguousarray(state.q[:, self._slow])
+        cond.warm_start(state.q[:, self._fast])  # Newton start of the non-quadratic path
         B = s.shape[0]
         M = self._Mslow
         m = self.n_random
@@ -189,7 +200,7 @@ class EulerMaruyama(Integrator):
             done += k
         q = np.empty_like(state.q)
         q[:, self._slow] = s
-        q[:, self._fast] = cond.fast_dofs(cond.slow_residual(s)[1])
+        q[:, self._fast] = cond.fast_dofs(cond.slow_residual(s)[1], s)
         return State(q=q, t=(state.step + n) * self.dt, step=state.step + n, rng=rng)
 
     def _advance_nonlinear(self, state: State, n: int) -> State:

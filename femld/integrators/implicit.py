@@ -191,7 +191,14 @@ class Implicit(Integrator):
         self.dense = n <= self.DENSE_MAX
         self._fast = fast
         self._quadratic = bool(getattr(model.elements, "quadratic_strain", True))
-        self._Pfast = self._fast_lu = None
+        self._Pfast = self._fast_lu = self._fast_newton = None
+        if len(fast) and not self._quadratic:
+            from ..assembly import FastEquilibrium
+
+            # co-rotational frame: U is not quadratic in the fast DOFs and the reference
+            # Hessian no longer fits once the filament has rotated; Newton with the current
+            # fast-block tangent (and a line search) restores equilibrium to 1e-12 strain
+            self._fast_newton = FastEquilibrium(model, fast)
         if len(fast):
             K0 = self._ta.sparse(np.zeros((1, n)))[0].tocsc()[fast][:, fast]
             if self.dense:
@@ -271,7 +278,9 @@ class Implicit(Integrator):
 
     def _project_fast(self, q: np.ndarray) -> np.ndarray:
         """Restore equilibrium of the drag-free DOFs (exact in one solve for quadratic U)."""
-        iters = 1 if self._quadratic else 8
+        if self._fast_newton is not None:
+            return self._fast_newton.solve(q)[0]
+        iters = 1
         for _ in range(iters):
             r = self._fe.residual(q)
             if self._Pfast is not None:

@@ -12,9 +12,9 @@ mesh size          EI / (kT L)    EA L / kT       material
 120 nm             75             8.4e5           F-ADP-actin (paper: Fig. 10)
 =================  =============  ==============  =====================================
 
-Networks are Mikado networks of straight filaments of length ``2L`` cut at the box edges,
+Networks are Mikado networks of 20 straight filaments of length ``2.5 L`` cut at the box edges,
 pruned of dangling ends and of clusters that do not span the box, meshed with elements of at
-most ``L/4`` (132 elements for the default seed; the paper's network has 141).
+most ``0.3 L`` (139 elements for the default seed 3; the paper's network has 141).
 """
 
 from __future__ import annotations
@@ -57,11 +57,11 @@ def time_from_tstar(tstar: float, EI: float, xi: float = 1.0, L: float = 1.0) ->
 
 
 def paper_network(
-    seed: int = 2,
+    seed: int = 3,
     material: Material | str = "ATP-120nm",
     n_filaments: int = 20,
-    filament_length: float = 2.0,
-    element_size: float = 0.25,
+    filament_length: float = 2.5,
+    element_size: float = 0.3,
     frame: str = "corotational",
     element: str = "beam2d",
     element_options: dict | None = None,
@@ -97,14 +97,12 @@ def paper_scene(
     sample_every: int = 2,
 ) -> Scene:
     """A thermal run of ``network`` for the paper's ``t*`` (default 8) with the implicit
-    integrator (``theta = 1``, tangent shared by the ensemble, refreshed every 5 steps)."""
+    integrator (``theta = 1``, every member linearised at every step)."""
     EI = min(f.material.EI for f in network.filaments)
     t_end = time_from_tstar(tstar, EI)
     return Scene(
         model=network,
-        integrator=IntegratorSpec(
-            type="implicit", dt=t_end / steps, theta=1.0, tangent="shared", tangent_every=5
-        ),
+        integrator=IntegratorSpec(type="implicit", dt=t_end / steps, theta=1.0),
         run=RunSpec(
             t_end=t_end,
             burn_in=burn_in_fraction * t_end,

@@ -46,6 +46,7 @@ __all__ = [
     "ShearTable",
     "strain_sweep",
     "regime_transitions",
+    "differential_modulus",
 ]
 
 
@@ -93,14 +94,15 @@ def linear_modulus(network) -> float:
     return F / model.shear.height**2
 
 
-def athermal_response(network, strains: Sequence[float], tol: float = 1e-9):
+def athermal_response(network, strains: Sequence[float], tol: float = 1e-9, max_halvings: int = 8):
     """Static equilibria along a strain path (continuation from one level to the next).
 
     Returns a list of ``(gamma, F, Afn, q)``.  Each level's Newton iteration starts from the
     previous equilibrium plus the affine increment of the strain, which keeps large strains
-    within Newton's basin.
+    within Newton's basin; when Newton fails the strain increment is halved (up to
+    ``max_halvings`` times) and the intermediate equilibria are used as stepping stones.
     """
-    from ..static import solve_static
+    from ..static import ConvergenceError, solve_static
 
     spec = network.model if isinstance(network, Scene) else network
     if isinstance(spec, Model):
@@ -108,19 +110,35 @@ def athermal_response(network, strains: Sequence[float], tol: float = 1e-9):
     out = []
     prev_x = None
     prev_g = 0.0
-    for g in strains:
-        model = _model(spec, float(g))
-        if prev_x is None:
+
+    def solve(g, x_from, g_from):
+        model = _model(spec, g)
+        if x_from is None:
             q0 = model.initial_q()
         else:
-            x_guess = prev_x + model.affine_displacement(float(g) - prev_g)
+            x_guess = x_from + model.affine_displacement(g - g_from)
             q0 = np.asarray(model.P.T @ (x_guess - model.x0))
-        res = solve_static(model, q0=q0, tol=tol, max_iter=80)
-        x = model.full(res.q[None, :])
+        return model, solve_static(model, q0=q0, tol=tol, max_iter=80)
+
+    for g in map(float, strains):
+        target, halvings = g, 0
+        while True:
+            try:
+                model, res = solve(target, prev_x, prev_g)
+            except ConvergenceError:
+                if halvings >= max_halvings:
+                    raise
+                halvings += 1
+                target = 0.5 * (prev_g + target)
+                continue
+            x = model.full(res.q[None, :])
+            prev_x, prev_g = x[0], target
+            if target == g:
+                break
+            target = g  # stepping stone reached: try the level again from there
         F = float(plate_force(model, x)[0])
         afn = float(nonaffinity(model, x)[0])
-        out.append((float(g), F, afn, res.q))
-        prev_x, prev_g = x[0], float(g)
+        out.append((g, F, afn, res.q))
     return out
 
 
@@ -236,6 +254,7 @@ def strain_sweep(
     *,
     thermal: bool = True,
     athermal: bool = True,
+    start: str = "equilibrium",
     progress: bool = False,
 ) -> ShearTable:
     """Shear stress and non-affinity over a list of strains, with and without noise.
@@ -252,6 +271,13 @@ def strain_sweep(
         Which columns to compute: the thermal average (time after ``run.burn_in`` and the
         ensemble; ``tau_sem`` from the spread of member averages) and the zero-temperature
         static equilibrium.
+    start : {"equilibrium", "affine"}
+        Initial state of every thermal level.  ``equilibrium`` (default) starts from the
+        athermal static equilibrium at that strain; ``affine`` starts from the affinely
+        sheared network, as the paper does.  Both reach the same stationary state; the affine
+        start puts axial forces ``~ EA gamma / 2`` into the network, a transient that a step
+        sized for the thermal dynamics cannot follow beyond ``gamma ~ 1e-3`` (the
+        linearised step then diverges), and that ``run.burn_in`` would discard anyway.
 
     Returns
     -------
@@ -269,18 +295,25 @@ def strain_sweep(
                 f"a thermal strain sweep needs {', '.join(missing)} in the scene; add them or "
                 "ask for the athermal response only"
             )
+    if start not in ("equilibrium", "affine"):
+        raise ModelError(f"start = {start!r}; use 'equilibrium' or 'affine'")
     strains = [float(g) for g in strains]
     G0 = linear_modulus(scene.model)
     points = [ShearPoint(gamma=g) for g in strains]
     H = _model(scene.model, 0.0).shear.height
-    if athermal:
+    starts: list[np.ndarray | None] = [None] * len(strains)
+    athermal_wall = 0.0
+    if athermal or (thermal and start == "equilibrium"):
         t0 = time.perf_counter()
-        for p, (_, F, afn, _) in zip(points, athermal_response(scene.model, strains), strict=True):
-            p.tau_athermal = F / H**2
-            p.afn_athermal = afn
+        cold = scene.model.model_copy(update={"bath": None})
+        for k, (p, (_, F, afn, q)) in enumerate(
+            zip(points, athermal_response(cold, strains), strict=True)
+        ):
+            if athermal:
+                p.tau_athermal = F / H**2
+                p.afn_athermal = afn
+            starts[k] = q
         athermal_wall = time.perf_counter() - t0
-    else:
-        athermal_wall = 0.0
     if thermal:
         run = scene.run
         for i, p in enumerate(points):
@@ -292,7 +325,8 @@ def strain_sweep(
             sim = Simulation(
                 model, integ, level_run, ["shear_force"], progress=progress, reporters=[mean]
             )
-            res = sim.run()
+            q0 = starts[i] if start == "equilibrium" else None
+            res = sim.run(None if q0 is None else sim.initial_state(q0))
             s = res.summary["observables"]["shear_force"]
             p.force, p.force_sem = s["mean"], s["sem"]
             p.tau, p.tau_sem = p.force / H**2, p.force_sem / H**2
@@ -300,6 +334,7 @@ def strain_sweep(
             p.afn = float(nonaffinity(model, mean.mean[None, :])[0])
             p.wall_s = time.perf_counter() - t0
     meta = {
+        "start": start,
         "athermal_wall_s": athermal_wall,
         "thermal_wall_s": float(sum(p.wall_s for p in points)),
     }
@@ -312,32 +347,50 @@ def strain_sweep(
     return ShearTable(points=points, G0=G0, H=H, meta=meta)
 
 
+def differential_modulus(table: ShearTable) -> tuple[np.ndarray, np.ndarray]:
+    """Athermal differential modulus ``K' = d tau / d gamma`` between consecutive levels.
+
+    Returns ``(tau_mid / G0, K' / G0)`` at the midpoints of the level pairs.
+    """
+    g = table.column("gamma")
+    ath = table.column("tau_athermal")
+    Kp = np.diff(ath) / np.diff(g)
+    return 0.5 * (ath[1:] + ath[:-1]) / table.G0, Kp / table.G0
+
+
 def regime_transitions(
     table: ShearTable, entropic: float = 0.1, hardening: float = 0.1
 ) -> dict[str, float]:
     """Stress levels ``tau/G0`` where the response changes character (Fig. 7).
 
-    * regime I -> II (entropy -> bending): the largest athermal ``tau/G0`` up to which the
-      thermal stress differs from the athermal one by more than ``entropic`` (relative);
-      the transition is placed at the first level after it where they agree;
-    * regime II -> III (bending -> stretching): the first level where the athermal stress
-      exceeds the linear response ``G0 gamma`` by more than ``hardening`` (relative).
+    * ``I_II`` (entropy -> bending): the athermal ``tau/G0`` of the first level after the last
+      one at which the thermal stress differs from the athermal one by more than
+      ``entropic`` (relative);
+    * ``II_III`` (bending -> stretching): the onset of strain stiffening, the athermal
+      ``tau/G0`` at the end of the softest interval of the differential modulus
+      ``K' = d tau/d gamma``, provided ``K'`` rises afterwards by more than ``hardening``
+      (relative) above that minimum.  For a network that only stiffens this is the first level
+      where ``K'`` exceeds ``(1 + hardening) G0``; a network that first softens (buckling of
+      compressed filaments) stiffens from the bottom of its softening.
 
-    Returns ``{"I_II": tau/G0, "II_III": tau/G0}`` (NaN when a transition is not in range),
-    read off the athermal stress of the first level past each threshold.
+    NaN marks a transition outside the strain range (or a table without the needed columns).
     """
     g = table.column("gamma")
     ath = table.column("tau_athermal")
     th = table.column("tau")
     out = {"I_II": float("nan"), "II_III": float("nan")}
     dev = np.abs(th - ath) / np.abs(ath)
-    bad = np.flatnonzero(dev > entropic)
-    if np.all(np.isfinite(dev)):
+    if len(g) and np.all(np.isfinite(dev)):
+        bad = np.flatnonzero(dev > entropic)
         k = 0 if len(bad) == 0 else bad[-1] + 1
         if k < len(g):
             out["I_II"] = float(ath[k] / table.G0)
-    hard = ath / (table.G0 * g) - 1.0
-    over = np.flatnonzero(hard > hardening)
-    if len(over):
-        out["II_III"] = float(ath[over[0]] / table.G0)
+    if len(g) >= 2 and np.all(np.isfinite(ath)):
+        _, Kp = differential_modulus(table)
+        Kp = np.concatenate([[1.0], Kp])  # K'/G0 = 1 at the linear start
+        k = int(np.argmin(Kp))
+        later = np.flatnonzero(Kp[k + 1 :] > (1.0 + hardening) * max(Kp[k], 0.0))
+        if len(later):
+            onset = k if k > 0 else k + later[0]
+            out["II_III"] = float(ath[onset] / table.G0)
     return out

@@ -1,0 +1,85 @@
+"""Fig. 8 of the FEM-LD paper: deviation from linear response vs stress for several networks.
+
+Six random networks drawn with the parameters of Fig. 5 (seeds 1-6; the first is drawn
+again when a seed gives no load path) are sheared from gamma = 1e-4 to 0.5.  Plotted:
+``tau / tau_0`` with ``tau_0 = G0 gamma`` against ``tau / G0``, athermal (lines) and thermal
+(markers, t* = 8, 4 runs).  Curves of different networks collapse: the deviation is a
+function of ``tau / G0``.
+
+Usage::
+
+    python examples/network_fig8_deviation.py [--quick | --smoke]
+"""
+
+from __future__ import annotations
+
+import time
+from pathlib import Path
+
+from network_common import mode_parser, paper_network, paper_scene, settings
+
+from femld.networks import network_stats
+from femld.networks.shear import regime_transitions, strain_sweep
+
+
+def networks(count: int):
+    seeds, seed = [], 0
+    while len(seeds) < count:
+        seed += 1
+        try:
+            net = paper_network(seed=seed)
+        except ValueError:  # no load path for this draw
+            continue
+        seeds.append((seed, net))
+    return seeds
+
+
+def main(argv=None):
+    args = mode_parser(__doc__, "figures/network_fig8.png").parse_args(argv)
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    cfg = settings(args)
+    count = 2 if args.smoke else (5 if args.quick else 6)
+    fig, ax = plt.subplots(figsize=(7, 5))
+    t0 = time.perf_counter()
+    for k, (seed, net) in enumerate(networks(count)):
+        scene = paper_scene(net, steps=cfg["steps"], ensemble=cfg["ensemble"], seed=100 * seed)
+        table = strain_sweep(scene, cfg["strains"])
+        g, G0 = table.column("gamma"), table.G0
+        ath, th = table.column("tau_athermal"), table.column("tau")
+        c = f"C{k}"
+        ax.semilogx(
+            ath / G0,
+            ath / (G0 * g),
+            "-",
+            color=c,
+            lw=1.2,
+            label=f"network {k + 1} (seed {seed}, G0 = {G0:.4g})",
+        )
+        pos = th > 0
+        ax.semilogx(th[pos] / G0, th[pos] / (G0 * g[pos]), "o", color=c, ms=3, alpha=0.7)
+        tr = regime_transitions(table)
+        st = network_stats(net)
+        print(
+            f"network {k + 1} (seed {seed}): {st.n_elements} elements, G0 = {G0:.6g}, "
+            f"transitions tau/G0: I->II {tr['I_II']:.3g}, II->III {tr['II_III']:.3g}"
+        )
+    ax.axhline(1.0, color="k", ls=":", lw=1)
+    ax.set_xlabel("tau / G0")
+    ax.set_ylabel("tau / tau_0  (tau_0 = G0 gamma)")
+    ax.set_yscale("log")
+    ax.set_title("deviation from linear response (lines: athermal, dots: thermal)", fontsize=9)
+    ax.legend(fontsize=7)
+    fig.tight_layout()
+    out = Path(args.out)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(out, dpi=130)
+    print(f"{count} networks in {time.perf_counter() - t0:.1f} s")
+    print(f"figure written to {out}")
+
+
+if __name__ == "__main__":
+    main()
