@@ -2,7 +2,8 @@
 
 Networks: Mikado networks at a fixed filament density (the paper's, about 2.2 filaments of
 length 2.5 L per L^2) in growing square boxes, co-rotational beams of size <= 0.3 L, EI = 100,
-EA = 1e6, kT = 1, held at gamma = 1 % from their athermal equilibrium.  Timed: the
+EA = 1e6, kT = 1, held at gamma = 1 % from their athermal equilibrium (``--frame fixed``:
+the paper's fixed-frame von Karman beams instead).  Timed: the
 ``implicit`` step (theta = 1) with the tangent of every member at every step
 (``tangent: per-member``) and with one shared factorisation refreshed every 10 steps
 (``tangent: shared``), for ensembles B = 1 and B = 8.  Printed: microseconds per step,
@@ -35,7 +36,7 @@ from femld.scene import Material, SimpleShear, ThermalBath
 DENSITY = 20 / 9.0  # filaments per L^2, as in the paper-size network (20 in 3 x 3)
 
 
-def network(target_elements: int, seed: int = 3):
+def network(target_elements: int, seed: int = 3, frame: str = "corotational"):
     """A sheared network with about ``target_elements`` elements (box side from the count)."""
     side = 3.0 * np.sqrt(target_elements / 139.0)
     n = int(round(DENSITY * side**2))
@@ -47,7 +48,7 @@ def network(target_elements: int, seed: int = 3):
         element_size=0.3,
         material=Material(EI=100.0, EA=1e6),
         bath=ThermalBath(kT=1.0, xi=1.0, noise="consistent"),
-        element_options={"frame": "corotational"},
+        element_options={"frame": frame},
         shear=SimpleShear(gamma=0.0),
     )
     return sheared(spec, 0.01)
@@ -90,6 +91,7 @@ def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--quick", action="store_true", help="1e2 and 1e3 elements only")
     ap.add_argument("--fig7a", action="store_true", help="also time the Fig. 7a sweep")
+    ap.add_argument("--frame", choices=["corotational", "fixed"], default="corotational")
     ap.add_argument("--csv", default="benchmarks/bench_network.csv")
     ap.add_argument("--plot", default="benchmarks/bench_network.png")
     args = ap.parse_args(argv)
@@ -105,7 +107,7 @@ def main(argv=None):
     )
     with threadpool_limits(limits=1, user_api="blas"):
         for target in sizes:
-            spec = network(target)
+            spec = network(target, frame=args.frame)
             t0 = time.perf_counter()
             model = femld.Model.from_spec(spec)
             build = time.perf_counter() - t0

@@ -59,6 +59,15 @@ def main(argv=None):
     ax.axhline(F_static, color="k", ls="--", lw=1, label=f"static, femld Newton: {F_static:.4g}")
     if F_ops is not None:
         ax.axhline(F_ops, color="C2", ls=":", lw=2, label=f"static, OpenSees: {F_ops:.4g}")
+    # the instantaneous force swings far beyond its mean: frame the running averages
+    runs = [
+        np.cumsum(r.samples["shear_force"].mean(axis=1)) / np.arange(1, len(r.times) + 1)
+        for r in (hot_res, cold_res)
+    ]
+    lo = min(F_static, *(x[len(x) // 20 :].min() for x in runs))
+    hi = max(F_static, *(x[len(x) // 20 :].max() for x in runs))
+    pad = 0.5 * (hi - lo) + 1e-9
+    ax.set_ylim(lo - pad, hi + pad)
     ax.set_xlabel("t* = pi^4 t EI / (xi L^4)")
     ax.set_ylabel("<F> (kT / L)")
     ax.set_title(f"plate force at gamma = {GAMMA:g} (network of Fig. 5)")

@@ -74,3 +74,22 @@ def test_accuracy_vs_cost_quick_mode(tmp_path):
     rows = list(csv.DictReader(csv_path.open()))
     confirm = [r for r in rows if r["label"].endswith("(confirm)")][0]
     assert float(confirm["err95_rel"]) < 0.0125  # 1 % target, measured with its own SE
+
+
+NETWORK_EXAMPLES = [
+    ("network_fig5_drawing.py", "plate force at gamma"),
+    ("network_fig6_force_history.py", "thermal  <F>"),
+    ("network_fig7_stress_strain.py", "transitions tau/G0"),
+    ("network_fig8_deviation.py", "networks in"),
+    ("network_fig9_nonaffinity.py", "Afn thermal"),
+    ("network_fig10_materials.py", "of ATP"),
+]
+
+
+def test_network_examples_smoke(tmp_path):
+    """Figs. 5-10: every network example runs in its smoke mode and writes its figure."""
+    for script, marker in NETWORK_EXAMPLES:
+        out = tmp_path / script.replace(".py", ".png")
+        text = run_script(ROOT / "examples" / script, "--smoke", "--out", out)
+        assert out.stat().st_size > 10_000, script
+        assert marker in text and "figure written to" in text, (script, text[-500:])

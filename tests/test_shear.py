@@ -194,3 +194,61 @@ def test_conflicting_support_on_a_shear_edge_is_rejected():
     )
     with pytest.raises(ModelError, match="shear protocol supports its edges itself"):
         femld.Model.from_spec(spec)
+
+
+def test_lattice_modulus_matches_the_affine_bulk_value():
+    """Triangular lattice of welded beams: G = (sqrt 3 / 4)(EA/a + 12 EI/a^3) in the bulk.
+
+    The free lateral sides carry no shear stress over a zone of width ~H, so the measured
+    ``F / (gamma W)`` falls short by ``O(H/W)``; a linear fit in ``H/W`` over W = 32..128
+    removes that.  What remains is the bending layer at the clamped plates, which lock the node
+    rotation that the bulk takes (``-gamma/2``): ``O(12 EI / (EA a^2)) = 1.2 %`` of the
+    stiffness here, times a layer fraction ~0.3; the tolerance 1 % bounds both.
+    """
+    from femld.networks import triangular_lattice, triangular_lattice_modulus
+
+    mat = Material(EI=1e-3, EA=1.0)
+    G_bulk = triangular_lattice_modulus(mat.EA, mat.EI, 1.0)
+    x, y = [], []
+    for cols in (16, 32, 64, 128):
+        spec = triangular_lattice(spacing=1.0, rows=4, cols=cols, material=mat)
+        model = femld.Model.from_spec(sheared(spec, 0.0))
+        H, W = model.shear.height, model.shear.width
+        x.append(H / W)
+        y.append(linear_modulus(spec) * H**2 / W / G_bulk)
+    assert np.all(np.diff(y) > 0), f"finite-width moduli must approach the bulk value: {y}"
+    slope, intercept = np.polyfit(x[1:], y[1:], 1)
+    assert abs(intercept - 1.0) < 0.01, (intercept, y)
+    assert -0.4 < slope < -0.1  # the free-edge deficit, ~0.25 H/W
+
+
+def test_network_cli_writes_scenes_that_run(tmp_path, capsys):
+    """``femld network`` writes scenes that ``femld validate`` and ``femld shear`` accept."""
+    lat = tmp_path / "lattice.yaml"
+    assert main(["network", "lattice", "--rows", "2", "--cols", "3", "-o", str(lat)]) == 0
+    assert main(["validate", str(lat)]) == 0
+    out = tmp_path / "lat"
+    assert (
+        main(
+            [
+                "shear",
+                str(lat),
+                "--strains",
+                "1e-3,1e-2",
+                "--athermal-only",
+                "--out",
+                str(out),
+                "--quiet",
+            ]
+        )
+        == 0
+    )
+    assert (out / "shear.csv").exists()
+    mik = tmp_path / "mikado.yaml"
+    assert main(["network", "mikado", "--seed", "3", "--kT", "1", "-o", str(mik)]) == 0
+    scene = Scene.from_yaml(mik)
+    assert scene.model.bath.kT == 1.0 and scene.model.element_options["frame"] == "corotational"
+    paper = tmp_path / "paper.yaml"
+    assert main(["network", "paper", "--gamma", "0.01", "-o", str(paper)]) == 0
+    assert Scene.from_yaml(paper).model.shear.gamma == 0.01
+    assert "crosslinks" in capsys.readouterr().out

@@ -10,11 +10,23 @@ scene::
     spec = mikado(90, box=(3, 3), seed=1)
     print(network_stats(spec))
     Scene(model=spec).to_yaml()
+
+Simple shear (``model.shear``) and strain sweeps live in :mod:`femld.networks.shear`; the source
+paper's network and run settings in :mod:`femld.networks.paper`.
 """
 
 from .draw import draw_network, node_layout
 from .lattice import triangular_lattice, triangular_lattice_modulus
 from .mikado import NetworkStats, from_lines, mikado, network_stats
+from .paper import paper_network, paper_scene
+from .shear import (
+    ShearTable,
+    athermal_response,
+    linear_modulus,
+    regime_transitions,
+    sheared,
+    strain_sweep,
+)
 
 __all__ = [
     "mikado",
@@ -25,4 +37,12 @@ __all__ = [
     "NetworkStats",
     "draw_network",
     "node_layout",
+    "paper_network",
+    "paper_scene",
+    "sheared",
+    "linear_modulus",
+    "athermal_response",
+    "strain_sweep",
+    "regime_transitions",
+    "ShearTable",
 ]

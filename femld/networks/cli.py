@@ -60,7 +60,102 @@ def cmd_shear(args) -> int:
     return 0
 
 
+def _material(args):
+    from ..scene import Material
+
+    return Material(EI=args.EI, EA=args.EA)
+
+
+def _finish(args, spec):
+    from ..scene import SimpleShear, ThermalBath
+
+    update = {}
+    if args.frame != "fixed":
+        update["element_options"] = {**spec.element_options, "frame": args.frame}
+    if args.kT is not None:
+        update["bath"] = ThermalBath(kT=args.kT, xi=1.0, noise="consistent")
+    if args.gamma is not None:
+        base = spec.shear.model_dump() if spec.shear is not None else {}
+        update["shear"] = SimpleShear(**{**base, "gamma": args.gamma})
+    return spec.model_copy(update=update) if update else spec
+
+
+def cmd_network(args) -> int:
+    from .lattice import triangular_lattice
+    from .mikado import mikado, network_stats
+    from .paper import paper_network, paper_scene
+
+    if args.kind == "paper":
+        scene = paper_scene(paper_network(seed=args.seed, material=args.material))
+        if args.gamma is not None:
+            from .shear import sheared
+
+            scene = scene.model_copy(update={"model": sheared(scene.model, args.gamma)})
+        spec = scene.model
+    else:
+        from ..scene import SimpleShear
+
+        shear = SimpleShear(gamma=0.0)
+        if args.kind == "mikado":
+            spec = mikado(
+                args.filaments,
+                length=args.length,
+                box=tuple(args.box),
+                seed=args.seed,
+                polydispersity=args.polydispersity,
+                element_size=args.element_size,
+                material=_material(args),
+                prune=not args.no_prune,
+                shear=shear,
+            )
+        else:
+            spec = triangular_lattice(
+                spacing=args.spacing,
+                rows=args.rows,
+                cols=args.cols,
+                element_size=args.element_size,
+                material=_material(args),
+                shear=shear,
+            )
+        spec = _finish(args, spec)
+        scene = Scene(model=spec, observe=["shear_force", "shear_stress", "nonaffinity"])
+    out = Path(args.out)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    out.write_text(scene.to_yaml())
+    if not args.quiet:
+        print(network_stats(spec))
+        print(f"scene: {out}")
+    return 0
+
+
 def add_network_commands(sub) -> None:
+    n = sub.add_parser(
+        "network",
+        help="generate a network scene: mikado (random), lattice (triangular) or paper (Fig. 5)",
+    )
+    n.add_argument("kind", choices=["mikado", "lattice", "paper"])
+    n.add_argument("-o", "--out", required=True, help="scene YAML to write")
+    n.add_argument("--seed", type=int, default=3, help="random seed (mikado, paper)")
+    n.add_argument("--filaments", type=int, default=20, help="filament count (mikado)")
+    n.add_argument("--length", type=float, default=2.5, help="filament length (mikado)")
+    n.add_argument("--box", type=float, nargs=2, default=[3.0, 3.0], metavar=("W", "H"))
+    n.add_argument("--polydispersity", type=float, default=0.0, help="relative std of lengths")
+    n.add_argument("--no-prune", action="store_true", help="keep dangling ends and clusters")
+    n.add_argument("--rows", type=int, default=4, help="lattice rows")
+    n.add_argument("--cols", type=int, default=4, help="lattice columns")
+    n.add_argument("--spacing", type=float, default=1.0, help="lattice spacing")
+    n.add_argument("--element-size", type=float, default=None, help="largest element length")
+    n.add_argument("--EI", type=float, default=100.0, help="bending rigidity (kT L)")
+    n.add_argument("--EA", type=float, default=1e6, help="stretching rigidity (kT / L)")
+    n.add_argument("--frame", choices=["fixed", "corotational"], default="corotational")
+    n.add_argument("--kT", type=float, default=None, help="add a thermal bath (xi = 1)")
+    n.add_argument("--gamma", type=float, default=None, help="shear strain of the scene")
+    n.add_argument(
+        "--material", default="ATP-120nm", help="paper: ATP-120nm, ATP-1.2um or ADP-120nm"
+    )
+    n.add_argument("--quiet", action="store_true")
+    n.set_defaults(fn=cmd_network)
+
     s = sub.add_parser(
         "shear",
         help="strain sweep of a network scene under simple shear: gamma, tau, sem, Afn",

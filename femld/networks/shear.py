@@ -163,6 +163,32 @@ class _MeanDisplacement(Reporter):
         return self.total / max(self.count, 1)
 
 
+def _thermal_level(scene, model, i, q0, refine, progress):
+    """One thermal level at ``dt / 4**refine``; ``(None, None, dt)`` when it diverged."""
+    from ..api import build_integrator
+    from ..simulation import NonFiniteError, Simulation
+    from ..static import ConvergenceError
+
+    factor = 4**refine
+    ispec = scene.integrator.model_copy(update={"dt": scene.integrator.dt / factor})
+    run = scene.run
+    level_run = run.model_copy(
+        update={"seed": run.seed + i, "sample_every": run.sample_every * factor}
+    )
+    integ = build_integrator(model, ispec)
+    mean = _MeanDisplacement(level_run.sample_every, run.burn_in)
+    sim = Simulation(model, integ, level_run, ["shear_force"], progress=progress, reporters=[mean])
+    try:
+        res = sim.run(None if q0 is None else sim.initial_state(q0))
+    except (NonFiniteError, FloatingPointError, ConvergenceError):
+        # ConvergenceError: the fast-DOF equilibrium inside a step that has run away
+        return None, None, ispec.dt
+    bound = 10.0 * model.shear.height
+    if not np.all(np.isfinite(mean.mean)) or np.abs(mean.mean).max() > bound:
+        return None, None, ispec.dt
+    return res, mean, ispec.dt
+
+
 @dataclass
 class ShearPoint:
     """One strain level of a sweep (NaN where a column was not computed)."""
@@ -177,6 +203,7 @@ class ShearPoint:
     force_sem: float = float("nan")
     n_samples: int = 0
     wall_s: float = 0.0
+    dt: float = float("nan")
 
 
 @dataclass
@@ -255,6 +282,7 @@ def strain_sweep(
     thermal: bool = True,
     athermal: bool = True,
     start: str = "equilibrium",
+    max_refinements: int = 2,
     progress: bool = False,
 ) -> ShearTable:
     """Shear stress and non-affinity over a list of strains, with and without noise.
@@ -278,13 +306,16 @@ def strain_sweep(
         start puts axial forces ``~ EA gamma / 2`` into the network, a transient that a step
         sized for the thermal dynamics cannot follow beyond ``gamma ~ 1e-3`` (the
         linearised step then diverges), and that ``run.burn_in`` would discard anyway.
+    max_refinements : int
+        A thermal level whose run goes non-finite, or whose mean displacement leaves the box
+        by more than ten box heights, is run again with the time step divided by 4 (and
+        ``sample_every`` multiplied by 4), up to this many times; ``ShearPoint.dt`` records
+        the step that was used, and a level that diverges at every step stays NaN.
 
     Returns
     -------
     ShearTable
     """
-    from ..api import build_integrator
-    from ..simulation import Simulation
 
     if thermal:
         missing = [k for k in ("integrator", "run") if getattr(scene, k) is None]
@@ -315,24 +346,23 @@ def strain_sweep(
             starts[k] = q
         athermal_wall = time.perf_counter() - t0
     if thermal:
-        run = scene.run
         for i, p in enumerate(points):
             t0 = time.perf_counter()
             model = _model(scene.model, p.gamma)
-            integ = build_integrator(model, scene.integrator)
-            level_run = run.model_copy(update={"seed": run.seed + i})
-            mean = _MeanDisplacement(run.sample_every, run.burn_in)
-            sim = Simulation(
-                model, integ, level_run, ["shear_force"], progress=progress, reporters=[mean]
-            )
             q0 = starts[i] if start == "equilibrium" else None
-            res = sim.run(None if q0 is None else sim.initial_state(q0))
+            for refine in range(max_refinements + 1):
+                res, mean, dt = _thermal_level(scene, model, i, q0, refine, progress)
+                if res is not None:
+                    break
+            p.wall_s = time.perf_counter() - t0
+            p.dt = dt
+            if res is None:  # diverged at every step size: the level stays NaN
+                continue
             s = res.summary["observables"]["shear_force"]
             p.force, p.force_sem = s["mean"], s["sem"]
             p.tau, p.tau_sem = p.force / H**2, p.force_sem / H**2
             p.n_samples = int(s["n_samples"])
             p.afn = float(nonaffinity(model, mean.mean[None, :])[0])
-            p.wall_s = time.perf_counter() - t0
     meta = {
         "start": start,
         "athermal_wall_s": athermal_wall,
