@@ -171,6 +171,9 @@ def main(argv: list[str] | None = None) -> int:
         print(f"femld: {e}", file=sys.stderr)
     except OSError as e:
         print(f"femld: {e}", file=sys.stderr)
+    except RuntimeError as e:  # e.g. femld.static.ConvergenceError: a solve that did not converge
+        print(f"femld: {type(e).__name__}: {e}", file=sys.stderr)
+        return 1
     except KeyboardInterrupt:
         print("femld: interrupted", file=sys.stderr)
         return 130

@@ -252,3 +252,45 @@ def test_network_cli_writes_scenes_that_run(tmp_path, capsys):
     assert main(["network", "paper", "--gamma", "0.01", "-o", str(paper)]) == 0
     assert Scene.from_yaml(paper).model.shear.gamma == 0.01
     assert "crosslinks" in capsys.readouterr().out
+
+
+def test_rigid_rotation_of_a_whole_network_costs_no_energy_with_corotational_beams():
+    """Rotating a crosslinked Mikado network rigidly by 40 degrees: zero energy and force in
+    the co-rotational frame (the fixed frame would stretch every filament)."""
+    from femld.networks import mikado
+
+    spec = mikado(
+        20,
+        length=2.5,
+        box=(3, 3),
+        seed=3,
+        element_size=0.3,
+        element_options={"frame": "corotational"},
+    )
+    spec = spec.model_copy(
+        update={"supports": [femld.Hinge(type="hinge", filament=spec.filaments[0].id, at=0)]}
+    )
+    with pytest.raises(ModelError):  # one hinge leaves the rotation about it free: named
+        femld.Model.from_spec(spec)
+    from femld.networks.draw import node_layout
+
+    X, _ = node_layout(spec)
+    model_spec = sheared(spec.model_copy(update={"supports": []}), 0.0)
+    model = femld.Model.from_spec(model_spec)
+    a = np.deg2rad(40.0)
+    R = np.array([[np.cos(a), -np.sin(a)], [np.sin(a), np.cos(a)]])
+    u = (model.X @ R.T) - model.X
+    x = np.zeros(model.n_full)
+    nd = model.node_dofs
+    x[np.arange(len(model.X)) * nd] = u[:, 0]
+    x[np.arange(len(model.X)) * nd + 1] = u[:, 1]
+    x[np.arange(len(model.X)) * nd + 2] = a
+    xe = model.element_dofs(x[None])
+    scale = float(np.max(model.elements.EA))
+    assert np.abs(model.elements.energy(xe)).max() < 1e-18 * scale
+    assert np.abs(model.elements.internal_force(xe)).max() < 1e-9 * scale
+    fixed = femld.Model.from_spec(
+        model_spec.model_copy(update={"element_options": {"frame": "fixed"}})
+    )
+    assert fixed.elements.energy(fixed.element_dofs(x[None])).sum() > 1.0
+    assert len(X) == len(model.X)
