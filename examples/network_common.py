@@ -10,12 +10,13 @@ count is the accuracy knob (``--quick`` and ``--smoke`` use fewer steps and stra
 from __future__ import annotations
 
 import argparse
+from pathlib import Path
 
 import numpy as np
 
 from femld.networks.paper import paper_network, paper_scene
 
-__all__ = ["mode_parser", "settings", "paper_network", "paper_scene", "STRAINS"]
+__all__ = ["mode_parser", "settings", "save_figure", "paper_network", "paper_scene", "STRAINS"]
 
 #: the paper's strain range of Fig. 7, 15 log-spaced levels
 STRAINS = [float(g) for g in np.geomspace(1e-4, 0.5, 15)]
@@ -36,3 +37,12 @@ def settings(args) -> dict:
     if args.quick:
         return {"strains": STRAINS[::2], "steps": 200, "ensemble": 4}
     return {"strains": STRAINS, "steps": 400, "ensemble": 4}
+
+
+def save_figure(fig, out: str) -> Path:
+    """Lay out ``fig``, write it to ``out`` (creating the folder) and return the path."""
+    fig.tight_layout()
+    path = Path(out)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=130)
+    return path

@@ -12,9 +12,7 @@ Usage::
 
 from __future__ import annotations
 
-from pathlib import Path
-
-from network_common import mode_parser, paper_network, paper_scene, settings
+from network_common import mode_parser, paper_network, paper_scene, save_figure, settings
 
 from femld.materials import twist_bend_material
 from femld.networks.shear import strain_sweep
@@ -59,10 +57,7 @@ def main(argv=None):
     ax.set_ylabel("tau / G0(F-ATP-actin)")
     ax.set_title("lines: athermal; markers: thermal (t* = 8, 4 runs)", fontsize=9)
     ax.legend(fontsize=8)
-    fig.tight_layout()
-    out = Path(args.out)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(out, dpi=130)
+    out = save_figure(fig, args.out)
     print(f"figure written to {out}")
 
 

@@ -11,9 +11,7 @@ Usage::
 
 from __future__ import annotations
 
-from pathlib import Path
-
-from network_common import mode_parser, paper_network
+from network_common import mode_parser, paper_network, save_figure
 
 import femld
 from femld.networks import draw_network, network_stats
@@ -43,10 +41,7 @@ def main(argv=None):
         ax.set_aspect("equal")
         ax.set_xlabel("x / L")
         ax.set_ylabel("y / L")
-    fig.tight_layout()
-    out = Path(args.out)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(out, dpi=130)
+    out = save_figure(fig, args.out)
     print(f"plate force at gamma = {g:g}: {F:.6g} (tau = {F / 9:.6g})")
     print(f"figure written to {out}")
 

@@ -14,10 +14,9 @@ Usage::
 from __future__ import annotations
 
 import time
-from pathlib import Path
 
 import numpy as np
-from network_common import mode_parser, paper_network, paper_scene
+from network_common import mode_parser, paper_network, paper_scene, save_figure
 
 import femld
 from femld.networks.shear import athermal_response, sheared
@@ -72,10 +71,7 @@ def main(argv=None):
     ax.set_ylabel("<F> (kT / L)")
     ax.set_title(f"plate force at gamma = {GAMMA:g} (network of Fig. 5)")
     ax.legend(fontsize=8)
-    fig.tight_layout()
-    out = Path(args.out)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(out, dpi=130)
+    out = save_figure(fig, args.out)
     s_hot = hot_res.summary["observables"]["shear_force"]
     s_cold = cold_res.summary["observables"]["shear_force"]
     print(f"gamma = {GAMMA:g}, t* = {tstar:g}, {steps} steps, runs took {wall:.1f} s")

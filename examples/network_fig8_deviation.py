@@ -14,9 +14,8 @@ Usage::
 from __future__ import annotations
 
 import time
-from pathlib import Path
 
-from network_common import mode_parser, paper_network, paper_scene, settings
+from network_common import mode_parser, paper_network, paper_scene, save_figure, settings
 
 from femld.networks import network_stats
 from femld.networks.shear import regime_transitions, strain_sweep
@@ -73,10 +72,7 @@ def main(argv=None):
     ax.set_yscale("log")
     ax.set_title("deviation from linear response (lines: athermal, dots: thermal)", fontsize=9)
     ax.legend(fontsize=7)
-    fig.tight_layout()
-    out = Path(args.out)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(out, dpi=130)
+    out = save_figure(fig, args.out)
     print(f"{count} networks in {time.perf_counter() - t0:.1f} s")
     print(f"figure written to {out}")
 

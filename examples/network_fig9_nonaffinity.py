@@ -16,7 +16,7 @@ import json
 from pathlib import Path
 
 import numpy as np
-from network_common import mode_parser, paper_network, paper_scene, settings
+from network_common import mode_parser, paper_network, paper_scene, save_figure, settings
 
 from femld.networks.shear import strain_sweep
 
@@ -46,10 +46,7 @@ def main(argv=None):
     ax.set_ylabel("Afn (Eq. 19)")
     ax.set_title("non-affinity of the network of Fig. 5", fontsize=9)
     ax.legend(fontsize=8)
-    fig.tight_layout()
-    out = Path(args.out)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(out, dpi=130)
+    out = save_figure(fig, args.out)
     for r in rows:
         print(
             f"gamma = {r['gamma']:.4g}: Afn thermal {r['afn']:.4g}, athermal "
