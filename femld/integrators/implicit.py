@@ -52,7 +52,10 @@ from ..model import ModelError
 from ..noise import element_factor_generator, noise_generator
 from .base import Integrator, State, advance_linear_chain
 
-__all__ = ["Implicit"]
+__all__ = ["Implicit", "PROJECTION_STRAIN_TOL"]
+
+#: strain tolerance of the co-rotational fast-DOF projection after each step
+PROJECTION_STRAIN_TOL = 1e-9
 
 
 @registry.integrators.register("implicit")
@@ -197,8 +200,10 @@ class Implicit(Integrator):
 
             # co-rotational frame: U is not quadratic in the fast DOFs and the reference
             # Hessian no longer fits once the filament has rotated; Newton with the current
-            # fast-block tangent (and a line search) restores equilibrium to 1e-12 strain
-            self._fast_newton = FastEquilibrium(model, fast)
+            # fast-block tangent (and a line search) restores equilibrium.  A strain error of
+            # 1e-9 leaves an axial force error of 1e-9 EA, far below the thermal force
+            # fluctuations sqrt(kT EA / dx), and saves a third of the step against 1e-12
+            self._fast_newton = FastEquilibrium(model, fast, strain_tol=PROJECTION_STRAIN_TOL)
         if len(fast):
             K0 = self._ta.sparse(np.zeros((1, n)))[0].tocsc()[fast][:, fast]
             if self.dense:
