@@ -294,3 +294,31 @@ def test_rigid_rotation_of_a_whole_network_costs_no_energy_with_corotational_bea
     )
     assert fixed.elements.energy(fixed.element_dofs(x[None])).sum() > 1.0
     assert len(X) == len(model.X)
+
+
+def test_athermal_response_leaves_saddles_for_stable_equilibria():
+    """A filament across the box from (1, 0) to (0, 1) is compressed by positive shear.  Beyond
+    its Euler strain (4 pi^2 EI / (EA L^2) = 2e-3 here) the straight state that Newton finds
+    from the affine start is a saddle; the sweep must return the buckled minimum: lower
+    energy, a positive definite tangent, and a plate force below the straight strut's."""
+    from femld.assembly import tangent_stiffness, total_energy
+    from femld.networks.shear import _model as sheared_model
+    from femld.static import solve_static
+
+    mat = Material(EI=1.0, EA=1e4)
+    spec = ModelSpec(
+        filaments=[Filament(id="d", points=[[1, 0], [0, 1]], element_size=0.1, material=mat)],
+        element_options={"frame": "corotational"},
+    )
+    gamma = 0.02
+    model = sheared_model(spec, gamma)
+    straight = solve_static(model).q
+    K = tangent_stiffness(model, straight).toarray()
+    assert np.linalg.eigvalsh(0.5 * (K + K.T))[0] < 0, "the straight strut should be a saddle"
+    ((_, F, _, q),) = athermal_response(spec, [gamma])
+    K = tangent_stiffness(model, q).toarray()
+    assert np.linalg.eigvalsh(0.5 * (K + K.T))[0] > 0
+    E = total_energy(model, np.stack([straight, q]))
+    assert E[1] < E[0]
+    F_straight = plate_force(model, model.full(straight[None]))[0]
+    assert abs(F) < abs(F_straight)
