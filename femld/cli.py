@@ -24,7 +24,7 @@ from .recording_cli import (
 from .registry import UnknownNameError
 from .scene import Scene, SceneError
 
-__all__ = ["main", "format_validation_error"]
+__all__ = ["main", "run_command", "format_validation_error"]
 
 _HINTS = {
     "greater_than": "give a positive value",
@@ -161,23 +161,31 @@ def build_parser() -> argparse.ArgumentParser:
     return p
 
 
-def main(argv: list[str] | None = None) -> int:
-    args = build_parser().parse_args(argv)
+def run_command(fn, args) -> int:
+    """Run one command with femld's error conventions.
+
+    A bad scene or option prints one line naming the field and the fix and returns 2; a solve
+    that does not converge (``RuntimeError``, e.g. ``femld.static.ConvergenceError``) returns
+    1; an interrupt returns 130.  No traceback in any of these cases.
+    """
     try:
-        return args.fn(args)
+        return fn(args)
     except ValidationError as e:
         print(f"femld: {format_validation_error(e)}", file=sys.stderr)
-    except (SceneError, UnknownNameError, ValueError) as e:
+    except (SceneError, UnknownNameError, ValueError, OSError) as e:
         print(f"femld: {e}", file=sys.stderr)
-    except OSError as e:
-        print(f"femld: {e}", file=sys.stderr)
-    except RuntimeError as e:  # e.g. femld.static.ConvergenceError: a solve that did not converge
+    except RuntimeError as e:
         print(f"femld: {type(e).__name__}: {e}", file=sys.stderr)
         return 1
     except KeyboardInterrupt:
         print("femld: interrupted", file=sys.stderr)
         return 130
     return 2
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    return run_command(args.fn, args)
 
 
 if __name__ == "__main__":  # pragma: no cover

@@ -640,6 +640,13 @@ class Model:
                 "model has a zero-energy mechanism; add supports or crosslinks"
             ) from None
 
+    def _path_name(self) -> str:
+        if self.linear:
+            return "linear small-deflection"
+        if self.spec.element_options.get("frame") == "corotational":
+            return "nonlinear (co-rotational)"
+        return "nonlinear (von Karman)"
+
     def summary_lines(self) -> list[str]:
         """What the model simulates, as printed by ``femld validate``."""
         return [
@@ -647,18 +654,7 @@ class Model:
             f"{len(self.filaments)} filament(s), dimension {self.dimension})",
             f"DOFs: {self.n_full} full, {self.n_red} free after supports"
             + (" (axial directions eliminated: inextensible linear path)" if self.linear else ""),
-            "path: "
-            + (
-                "linear small-deflection"
-                if self.linear
-                else "nonlinear ("
-                + (
-                    "co-rotational"
-                    if self.spec.element_options.get("frame") == "corotational"
-                    else "von Karman"
-                )
-                + ")"
-            ),
+            f"path: {self._path_name()}",
             "active physics terms: " + ", ".join(self.terms),
         ]
 

@@ -285,19 +285,10 @@ class Implicit(Integrator):
         """Restore equilibrium of the drag-free DOFs (exact in one solve for quadratic U)."""
         if self._fast_newton is not None:
             return self._fast_newton.solve(q)[0]
-        iters = 1
-        for _ in range(iters):
-            r = self._fe.residual(q)
-            if self._Pfast is not None:
-                dq = r @ self._Pfast
-                q = q + dq
-                d = np.abs(dq[:, self._fast]).max()
-            else:
-                dqf = self._fast_lu.solve(np.ascontiguousarray(r[:, self._fast].T)).T
-                q[:, self._fast] += dqf
-                d = np.abs(dqf).max()
-            if d <= 1e-13 * max(1.0, np.abs(q).max()):
-                break
+        r = self._fe.residual(q)
+        if self._Pfast is not None:
+            return q + r @ self._Pfast
+        q[:, self._fast] += self._fast_lu.solve(np.ascontiguousarray(r[:, self._fast].T)).T
         return q
 
     def _advance_nonlinear(self, state: State, n: int) -> State:

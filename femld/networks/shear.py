@@ -393,9 +393,10 @@ def strain_sweep(
     if start not in ("equilibrium", "affine"):
         raise ModelError(f"start = {start!r}; use 'equilibrium' or 'affine'")
     strains = [float(g) for g in strains]
-    G0 = linear_modulus(scene.model)
+    unit = _model(scene.model, 1.0)  # one compile serves G0 and the height
+    G0 = linear_modulus(unit)
+    H = unit.shear.height
     points = [ShearPoint(gamma=g) for g in strains]
-    H = _model(scene.model, 0.0).shear.height
     starts: list[np.ndarray | None] = [None] * len(strains)
     athermal_wall = 0.0
     if athermal or (thermal and start == "equilibrium"):

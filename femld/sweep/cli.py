@@ -11,8 +11,6 @@ from __future__ import annotations
 import argparse
 import sys
 
-from ..scene import SceneError
-
 __all__ = ["add_sweep_command", "cmd_sweep", "main"]
 
 _HELP = "run a parameter sweep; write DIR/results.parquet, DIR/results.csv and DIR/points/"
@@ -128,24 +126,11 @@ def cmd_sweep(args) -> int:
 
 def main(argv: list[str] | None = None) -> int:
     """Standalone entry point with the error conventions of ``femld``'s CLI."""
-    from pydantic import ValidationError
-
-    from ..cli import format_validation_error
-    from ..registry import UnknownNameError
+    from ..cli import run_command
 
     p = argparse.ArgumentParser(prog="femld sweep", description=_HELP)
     _add_arguments(p)
-    args = p.parse_args(argv)
-    try:
-        return cmd_sweep(args)
-    except ValidationError as e:
-        print(f"femld: {format_validation_error(e)}", file=sys.stderr)
-    except (SceneError, UnknownNameError, ValueError, OSError) as e:
-        print(f"femld: {e}", file=sys.stderr)
-    except KeyboardInterrupt:
-        print("femld: interrupted", file=sys.stderr)
-        return 130
-    return 2
+    return run_command(cmd_sweep, p.parse_args(argv))
 
 
 if __name__ == "__main__":  # pragma: no cover
