@@ -322,3 +322,18 @@ def test_athermal_response_leaves_saddles_for_stable_equilibria():
     assert E[1] < E[0]
     F_straight = plate_force(model, model.full(straight[None]))[0]
     assert abs(F) < abs(F_straight)
+
+
+def test_linear_modulus_of_a_compiled_model_without_shear_adds_the_protocol():
+    """A compiled model without ``model.shear`` gets the protocol added, which here clashes
+    with the model's own clamps: a named ModelError, not an AttributeError."""
+    spec = column().model_copy(
+        update={
+            "supports": [
+                femld.Clamp(type="clamp", filament="v", at="start"),
+                femld.Clamp(type="clamp", filament="v", at="end"),
+            ]
+        }
+    )
+    with pytest.raises(ModelError, match="shear protocol supports its edges itself"):
+        linear_modulus(femld.Model.from_spec(spec))

@@ -60,8 +60,8 @@ def sheared(spec: ModelSpec, gamma: float, **shear: Any) -> ModelSpec:
 
 def _model(obj, gamma: float | None = None) -> Model:
     if isinstance(obj, Model):
-        if gamma is not None and obj.shear is not None and obj.shear.gamma != gamma:
-            return Model.from_spec(sheared(obj.spec, gamma))
+        if obj.shear is None or (gamma is not None and obj.shear.gamma != gamma):
+            return Model.from_spec(sheared(obj.spec, 0.0 if gamma is None else gamma))
         return obj
     spec = obj.model if isinstance(obj, Scene) else obj
     if gamma is not None or spec.shear is None:
@@ -230,7 +230,7 @@ class _MeanDisplacement(Reporter):
 def _thermal_level(scene, model, i, q0, refine, progress):
     """One thermal level at ``dt / 4**refine``; ``(None, None, dt)`` when it diverged."""
     from ..api import build_integrator
-    from ..simulation import NonFiniteError, Simulation
+    from ..simulation import Simulation
     from ..static import ConvergenceError
 
     factor = 4**refine
@@ -244,8 +244,9 @@ def _thermal_level(scene, model, i, q0, refine, progress):
     sim = Simulation(model, integ, level_run, ["shear_force"], progress=progress, reporters=[mean])
     try:
         res = sim.run(None if q0 is None else sim.initial_state(q0))
-    except (NonFiniteError, FloatingPointError, ConvergenceError):
-        # ConvergenceError: the fast-DOF equilibrium inside a step that has run away
+    except (FloatingPointError, ConvergenceError):
+        # NonFiniteError is a FloatingPointError; ConvergenceError: the fast-DOF equilibrium
+        # inside a step that has run away
         return None, None, ispec.dt
     bound = 10.0 * model.shear.height
     if not np.all(np.isfinite(mean.mean)) or np.abs(mean.mean).max() > bound:
