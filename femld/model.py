@@ -26,7 +26,7 @@ import scipy.sparse as sp
 from . import registry
 from .scene import ModelSpec, SceneError
 
-__all__ = ["Model", "ModelError", "FilamentMesh", "ShearGeometry"]
+__all__ = ["Model", "ModelError", "FilamentMesh", "ShearGeometry", "mesh_nodes"]
 
 
 class ModelError(SceneError):
@@ -51,6 +51,17 @@ class FilamentMesh:
     def mid_index(self) -> int:
         """Local index of the node nearest the middle of the filament (by arc length)."""
         return int(np.argmin(np.abs(self.arclength - 0.5 * self.length)))
+
+
+def mesh_nodes(fil) -> np.ndarray:
+    """Reference node coordinates of a :class:`~femld.scene.Filament` before welding:
+    every polyline vertex, with ``fil.segment_counts()`` equal elements on each segment."""
+    pts = np.asarray(fil.points, float)
+    xs = [pts[:1]]
+    for i, c in enumerate(fil.segment_counts()):
+        s = np.linspace(0.0, 1.0, c + 1)[1:, None]
+        xs.append(pts[i] + s * (pts[i + 1] - pts[i]))
+    return np.concatenate(xs)
 
 
 @dataclass(frozen=True)
@@ -152,13 +163,7 @@ class Model:
             if all(getattr(f.material, key) is not None for f in spec.filaments)
         }
         for fi, fil in enumerate(spec.filaments):
-            pts = np.asarray(fil.points, float)
-            counts = fil.segment_counts()
-            xs = [pts[:1]]
-            for i, c in enumerate(counts):
-                s = np.linspace(0.0, 1.0, c + 1)[1:, None]
-                xs.append(pts[i] + s * (pts[i + 1] - pts[i]))
-            Xf = np.concatenate(xs)
+            Xf = mesh_nodes(fil)
             tang = np.diff(Xf, axis=0)
             tang /= np.linalg.norm(tang, axis=1)[:, None]
             straight = bool(np.all(np.abs(1.0 - tang @ tang[0]) < 1e-9))

@@ -12,6 +12,7 @@ from typing import Any
 
 import numpy as np
 
+from ..model import mesh_nodes
 from ..scene import ModelSpec
 
 __all__ = ["draw_network", "node_layout"]
@@ -35,12 +36,7 @@ def node_layout(spec: ModelSpec) -> tuple[np.ndarray, list[np.ndarray]]:
     coords, local = [], []
     offset = 0
     for fil in spec.filaments:
-        pts = np.asarray(fil.points, float)
-        xs = [pts[:1]]
-        for i, c in enumerate(fil.segment_counts()):
-            s = np.linspace(0.0, 1.0, c + 1)[1:, None]
-            xs.append(pts[i] + s * (pts[i + 1] - pts[i]))
-        Xf = np.concatenate(xs)
+        Xf = mesh_nodes(fil)
         coords.append(Xf)
         local.append(np.arange(offset, offset + len(Xf)))
         offset += len(Xf)
