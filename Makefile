@@ -5,7 +5,7 @@ VENV   := .venv
 PY     := $(VENV)/bin/python
 STAMP  := $(VENV)/.installed
 
-.PHONY: demo test test-validate lint format bench clean
+.PHONY: demo test test-validate opensees-reference lint format bench clean
 
 $(STAMP): pyproject.toml
 	$(PYTHON) -m venv $(VENV)
@@ -30,6 +30,12 @@ test: lint
 
 test-validate: $(STAMP)
 	HYPOTHESIS_PROFILE=ci $(PY) -m pytest -q -m validate
+
+# FEMLD_REQUIRE_VALIDATION (above) fails the OpenSees tests where openseespy is not installed;
+# where it is installed but cannot load they skip and the committed reference below still runs
+# the comparison.  Rewrite that reference after a change to the networks or the OpenSees export:
+opensees-reference: $(STAMP)
+	$(PY) -m femld.validation.make_reference --out tests/data/opensees_reference.json
 
 bench: $(STAMP)
 	$(PY) benchmarks/bench_step.py

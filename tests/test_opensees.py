@@ -14,10 +14,26 @@ welds them) is sheared by the plate in both codes (:mod:`femld.validation.opense
 * the fixed (von Karman) frame at 10 % is off by about 1 % (mesh independent), which the
   comparison resolves.
 
-openseespy comes with the ``validation`` extra (``pip install femld[validation]``; ``make test``
-installs it).  Where it is absent the tests are skipped, except under CI (``CI`` or
-``FEMLD_REQUIRE_VALIDATION`` set, or ``HYPOTHESIS_PROFILE=ci`` as ``make test`` sets it), where
-they fail with the install hint instead.
+The OpenSees side of every comparison has two sources, and each test runs with both:
+
+* ``committed``: ``tests/data/opensees_reference.json``, written by
+  :mod:`femld.validation.make_reference` (``make opensees-reference``).  It needs no openseespy,
+  so the independent check always runs;
+* ``live``: OpenSees solved now.  openseespy comes with the ``validation`` extra
+  (``pip install femld[validation]``; ``make test`` installs it).  Its Linux wheel needs
+  ``libblas.so.3``, which :func:`femld.validation.require_opensees` takes from the wheel itself
+  where the system lacks it.  Where openseespy is not installed or still cannot load, the live
+  tests are skipped with the reason (e.g. ``openseespy cannot load (RuntimeError: ...: needs the
+  system library libblas.so.3; apt-get install libblas3)``).
+
+``test_live_opensees_reproduces_the_committed_reference`` checks that the committed file is what
+OpenSees gives today (so a stale file, after a change to the networks or the export, fails).
+
+Under CI (``CI`` or ``FEMLD_REQUIRE_VALIDATION`` set, or ``HYPOTHESIS_PROFILE=ci``, as ``make
+test`` sets them) openseespy must be *installed*: where it is not, the live tests fail with the
+install hint instead of skipping, since a missing extra is a broken set-up.  They do not demand
+that it *load*: a machine without a system library is no reason to fail a suite whose committed
+reference still runs the check, so that case is a skip.
 """
 
 from __future__ import annotations
@@ -25,81 +41,74 @@ from __future__ import annotations
 import os
 import sys
 from functools import cache
+from pathlib import Path
 
 import numpy as np
 import pytest
 
-from femld.scene import Filament, Material, ModelSpec
-from femld.validation import femld_shear, opensees_shear, require_opensees
+from femld.validation import (
+    femld_shear,
+    opensees_shear,
+    opensees_unavailable,
+    openseespy_installed,
+    require_opensees,
+)
+from femld.validation import opensees as opensees_module
+from femld.validation.make_reference import CASES, Case, load_reference, mesh_size, network
 
-try:
-    import openseespy.opensees  # noqa: F401
+REFERENCE_FILE = Path(__file__).parent / "data" / "opensees_reference.json"
+REFERENCE_HEADER, REFERENCE = load_reference(REFERENCE_FILE)
+REGENERATE = "regenerate it with `make opensees-reference`"
 
-    HAVE_OPENSEES = True
-except ImportError:
-    HAVE_OPENSEES = False
-
+WHY_NOT = opensees_unavailable()  # None where openseespy loads
 REQUIRED = bool(os.environ.get("CI") or os.environ.get("FEMLD_REQUIRE_VALIDATION")) or (
     os.environ.get("HYPOTHESIS_PROFILE") == "ci"
 )
+# required and not installed: run, so that require_opensees fails with the install hint
 needs_opensees = pytest.mark.skipif(
-    not HAVE_OPENSEES and not REQUIRED,
-    reason="openseespy is not installed; `pip install femld[validation]` runs the OpenSees check",
+    WHY_NOT is not None and (openseespy_installed() or not REQUIRED),
+    reason=WHY_NOT or "",
 )
+SOURCES = ["committed", pytest.param("live", marks=needs_opensees)]
 
 PATH = (0.02, 0.05, 0.1)  # femld's continuation to gamma = 10 %
 
 
-# -- networks -------------------------------------------------------------------------------------
-def braced_frame(h: float, frame: str = "corotational", plate: str = "clamp") -> ModelSpec:
-    """Two verticals (x = 0, 1), a horizontal at y = 1/2 welded to both, and a diagonal from
-    (0, 0) to (1, 1) welded to the horizontal at the centre (its corner ends sit on the clamped
-    bottom and on the plate, so they are not welded to the verticals)."""
-    mat = Material(EI=1.0, EA=1e3)
-    pts = {
-        "left": [[0, 0], [0, 0.5], [0, 1]],
-        "right": [[1, 0], [1, 0.5], [1, 1]],
-        "mid": [[0, 0.5], [0.5, 0.5], [1, 0.5]],
-        "diag": [[0, 0], [0.5, 0.5], [1, 1]],
-    }
-    fils = [Filament(id=k, points=p, element_size=h, material=mat) for k, p in pts.items()]
-    v = {f.id: f.vertex_nodes() for f in fils}
-    links = [
-        [["left", v["left"][1]], ["mid", "start"]],
-        [["right", v["right"][1]], ["mid", "end"]],
-        [["mid", v["mid"][1]], ["diag", v["diag"][1]]],
-    ]
-    return ModelSpec(
-        filaments=fils,
-        crosslinks=[{"type": "rigid", "nodes": n} for n in links],
-        element_options={"frame": frame},
-        shear={"plate": plate},
+@cache
+def femld_result(net: str, h: float, frame: str, gamma: float, linear: bool, plate="clamp"):
+    path = None if linear else [g for g in PATH if g <= gamma]
+    return femld_shear(network(net, h, frame, plate), gamma, linear=linear, path=path)
+
+
+@cache
+def live_result(case: Case):
+    return opensees_shear(
+        network(case.network, case.h, plate=case.plate),
+        case.gamma,
+        transformation=case.transformation,
     )
 
 
-def mikado_network(h: float, frame: str = "corotational") -> ModelSpec:
-    """A random Mikado network (about 40 filaments and 75 crosslinks) of the paper's actin
-    (EI = 100, EA = 1e6 in units of kT and L) in a 2 L x 2 L box."""
-    from femld.networks import mikado
-
-    return mikado(40, box=(2, 2), seed=1, element_size=h, element_options={"frame": frame})
-
-
-NETWORKS = {"braced": braced_frame, "mikado": mikado_network}
-
-
 @cache
-def femld_result(net: str, h: float, frame: str, gamma: float, linear: bool, plate="clamp"):
-    kw = {"plate": plate} if net == "braced" else {}
-    spec = NETWORKS[net](h, frame, **kw)
-    path = None if linear else [g for g in PATH if g <= gamma]
-    return femld_shear(spec, gamma, linear=linear, path=path)
+def femld_mesh(case: Case) -> tuple[int, int]:
+    return mesh_size(network(case.network, case.h, plate=case.plate), case.gamma)
 
 
-@cache
-def opensees_result(net: str, h: float, transformation: str, gamma: float, plate="clamp"):
-    kw = {"plate": plate} if net == "braced" else {}
-    return opensees_shear(NETWORKS[net](h, **kw), gamma, transformation=transformation)
+def opensees_result(
+    source: str, net: str, h: float, transformation: str, gamma: float, plate="clamp"
+):
+    """OpenSees's solution of one case (``.U``, ``.F``): solved now (``live``) or committed."""
+    case = Case(net, h, transformation, gamma, plate)
+    if source == "live":
+        return live_result(case)
+    assert case in REFERENCE, f"{REFERENCE_FILE.name} lacks the case {case}; {REGENERATE}"
+    ref = REFERENCE[case]
+    mesh = femld_mesh(case)
+    assert (ref.n_nodes, ref.n_elements) == mesh, (
+        f"{REFERENCE_FILE.name}: {case} was solved on {ref.n_nodes} nodes and {ref.n_elements} "
+        f"elements, femld now meshes it with {mesh[0]} and {mesh[1]}; {REGENERATE}"
+    )
+    return ref
 
 
 def rel_diff(U: np.ndarray, ref: np.ndarray) -> float:
@@ -114,43 +123,117 @@ def rel_diff(U: np.ndarray, ref: np.ndarray) -> float:
 def test_missing_openseespy_names_the_extra(monkeypatch):
     monkeypatch.setitem(sys.modules, "openseespy", None)
     monkeypatch.setitem(sys.modules, "openseespy.opensees", None)
+    assert not openseespy_installed()
     with pytest.raises(ImportError, match=r"femld\[validation\]"):
         require_opensees()
 
 
+def test_unloadable_openseespy_names_the_system_library(monkeypatch):
+    """openseespy's own RuntimeError hides the linker's message; the reason digs it out."""
+
+    def failing_import():
+        raise RuntimeError("Failed to import openseespy on Linux.")
+
+    def failing_import_with_context():
+        # what openseespy does: a bare except around the import of its compiled module
+        try:
+            raise ImportError("libblas.so.3: cannot open shared object file: No such file")
+        except ImportError:
+            raise RuntimeError("Failed to import openseespy on Linux.")  # noqa: B904
+
+    monkeypatch.setattr(opensees_module, "openseespy_installed", lambda: True)
+    monkeypatch.setattr(opensees_module, "_preload_bundled", lambda name: False)
+    monkeypatch.setattr(opensees_module, "_import_opensees", failing_import_with_context)
+    reason = opensees_unavailable()
+    assert reason == (
+        "openseespy cannot load (RuntimeError: Failed to import openseespy on Linux.: needs the "
+        "system library libblas.so.3; apt-get install libblas3)"
+    )
+    with pytest.raises(ImportError, match=r"cannot run: openseespy cannot load") as err:
+        require_opensees()
+    assert err.value.reason == reason
+    # without the linker's message in the chain, the reason still names the error
+    monkeypatch.setattr(opensees_module, "_import_opensees", failing_import)
+    assert opensees_unavailable() == (
+        "openseespy cannot load (RuntimeError: Failed to import openseespy on Linux.)"
+    )
+
+
+def test_missing_library_is_taken_from_the_wheel(monkeypatch):
+    """A library the wheel bundles is loaded from there and the import retried, once."""
+    calls, loaded = [], []
+
+    def preload(name):
+        loaded.append(name)
+        return True
+
+    def import_once_blas_is_loaded():
+        calls.append(1)
+        if not loaded:
+            raise RuntimeError("Failed") from OSError(
+                "libblas.so.3: cannot open shared object file"
+            )
+        return "ops"
+
+    monkeypatch.setattr(opensees_module, "openseespy_installed", lambda: True)
+    monkeypatch.setattr(opensees_module, "_preload_bundled", preload)
+    monkeypatch.setattr(opensees_module, "_import_opensees", import_once_blas_is_loaded)
+    assert require_opensees() == "ops"
+    assert loaded == ["libblas.so.3"] and len(calls) == 2
+
+
+def test_committed_reference_covers_every_case():
+    assert set(REFERENCE) == set(CASES), REGENERATE
+    for key in ("openseespy", "date", "generator"):
+        assert REFERENCE_HEADER.get(key), f"{REFERENCE_FILE.name} lacks {key!r}; {REGENERATE}"
+
+
 @needs_opensees
+@pytest.mark.parametrize("case", CASES, ids=str)
+def test_live_opensees_reproduces_the_committed_reference(case):
+    """OpenSees today gives the committed numbers (round-off apart: the Newton tolerance and
+    the BLAS build), so a reference left behind by a change to the networks or the export
+    fails here rather than passing the comparisons below against outdated numbers."""
+    live, ref = live_result(case), opensees_result("committed", *case)
+    assert live.U.shape == ref.U.shape, REGENERATE
+    assert rel_diff(live.U, ref.U) < 1e-8, REGENERATE
+    assert abs(live.F - ref.F) < 1e-8 * abs(ref.F), REGENERATE
+    assert live.n_steps == ref.n_steps, REGENERATE
+
+
+@pytest.mark.parametrize("source", SOURCES)
 @pytest.mark.parametrize(
     "net, h, plate",
     [("braced", 0.125, "clamp"), ("braced", 0.125, "hinge"), ("mikado", 0.1, "clamp")],
 )
-def test_linear_response_matches_opensees(net, h, plate):
+def test_linear_response_matches_opensees(net, h, plate, source):
     gamma = 1e-3
     U, F = femld_result(net, h, "corotational", gamma, True, plate)
-    ref = opensees_result(net, h, "Linear", gamma, plate)
+    ref = opensees_result(source, net, h, "Linear", gamma, plate)
     assert F > 0 and ref.F > 0  # both: the force the plate exerts, resisting the shear
     assert rel_diff(U, ref.U) < 1e-6
     assert abs(F - ref.F) < 1e-6 * abs(ref.F)
 
 
-@needs_opensees
+@pytest.mark.parametrize("source", SOURCES)
 @pytest.mark.parametrize("net", ["braced", "mikado"])
-def test_corotational_10_percent_matches_opensees(net):
+def test_corotational_10_percent_matches_opensees(net, source):
     h = 1 / 32
     U, F = femld_result(net, h, "corotational", 0.1, False)
-    ref = opensees_result(net, h, "Corotational", 0.1)
+    ref = opensees_result(source, net, h, "Corotational", 0.1)
     # measured: braced 6.2e-4 (U) and 1.5e-4 (F); mikado 1.3e-4 and 4.8e-4
     assert rel_diff(U, ref.U) < 1e-3
     assert abs(F - ref.F) < 1e-3 * abs(ref.F)
 
 
-@needs_opensees
-def test_corotational_difference_is_the_second_order_arch_term():
+@pytest.mark.parametrize("source", SOURCES)
+def test_corotational_difference_is_the_second_order_arch_term(source):
     """The femld - OpenSees difference falls as h^2 (4x per halving), and it is OpenSees's
     discretisation error: femld's force hardly moves with the mesh while OpenSees's does."""
     d, Ff, Fo = [], [], []
     for h in (1 / 8, 1 / 16):
         U, F = femld_result("braced", h, "corotational", 0.1, False)
-        ref = opensees_result("braced", h, "Corotational", 0.1)
+        ref = opensees_result(source, "braced", h, "Corotational", 0.1)
         d.append(rel_diff(U, ref.U))
         Ff.append(F)
         Fo.append(ref.F)
@@ -159,14 +242,14 @@ def test_corotational_difference_is_the_second_order_arch_term():
     assert abs(Fo[1] - Fo[0]) > 1e-3 * abs(Fo[1])  # measured 1.7e-3
 
 
-@needs_opensees
+@pytest.mark.parametrize("source", SOURCES)
 @pytest.mark.parametrize("net, h", [("braced", 1 / 16), ("mikado", 1 / 32)])
-def test_fixed_frame_is_resolved_as_off_at_10_percent(net, h):
+def test_fixed_frame_is_resolved_as_off_at_10_percent(net, h, source):
     """The fixed (von Karman) frame's error at 10 % strain is far above the corotational one,
     so the comparison tells the two frames apart (measured 0.9 % and 1.6 % in the force)."""
     U, F = femld_result(net, h, "fixed", 0.1, False)
     Uc, Fc = femld_result(net, h, "corotational", 0.1, False)
-    ref = opensees_result(net, h, "Corotational", 0.1)
+    ref = opensees_result(source, net, h, "Corotational", 0.1)
     assert abs(F - ref.F) > 5e-3 * abs(ref.F)
     assert abs(F - ref.F) > 5 * abs(Fc - ref.F)
     assert rel_diff(U, ref.U) > 3 * rel_diff(Uc, ref.U)

@@ -22,6 +22,17 @@ Sign of the plate force: :attr:`OpenSeesResult.F` is the sum of the x-reactions 
 nodes, i.e. the force the plate exerts on the network; it is positive when the network resists
 positive shear, the convention of :func:`femld.observables.plate_force`.
 
+Loading: the Linux wheel (``openseespylinux``) bundles ``libblas.so.3`` and ``liblapack.so.3``
+next to its compiled module, but its ``liblapack.so.3`` carries no run path, so the dynamic
+linker looks for that library's own ``libblas.so.3`` in the system directories only and the
+import fails on a machine without the system BLAS (``RuntimeError: Failed to import openseespy
+on Linux``; openseespy hides the cause).  :func:`require_opensees` finds the missing library in
+the import's exception chain and, where the wheel bundles it, loads that copy first (a loaded
+library satisfies later look-ups of its soname) and imports again.  Where openseespy still cannot
+load, it raises :class:`OpenSeesUnavailable` (an ``ImportError``) naming the missing system
+library and the Debian/Ubuntu package that provides it; :func:`opensees_unavailable` returns the
+same reason as a string, for skipping.
+
 Example::
 
     from femld.validation import opensees_shear, femld_shear
@@ -31,30 +42,167 @@ Example::
 
 from __future__ import annotations
 
+import ctypes
+import importlib
+import importlib.util
 import math
+import re
 from collections.abc import Sequence
 from dataclasses import dataclass
+from pathlib import Path
 
 import numpy as np
 
 from ..model import Model, ModelError
 from ..scene import ModelSpec
 
-__all__ = ["OpenSeesResult", "opensees_shear", "femld_shear", "require_opensees"]
+__all__ = [
+    "OpenSeesResult",
+    "OpenSeesUnavailable",
+    "opensees_shear",
+    "femld_shear",
+    "require_opensees",
+    "opensees_unavailable",
+    "openseespy_installed",
+]
 
 _MISSING = (
     "the OpenSees cross-check needs openseespy, which is not installed; install the optional "
     "extra with `pip install femld[validation]` (or `pip install openseespy`)"
 )
 
+# Debian/Ubuntu packages of the shared libraries the openseespy wheel links against
+_SYSTEM_PACKAGES = {
+    "libblas.so.3": "libblas3",
+    "liblapack.so.3": "liblapack3",
+    "libgfortran.so.4": "libgfortran4",
+    "libgfortran.so.5": "libgfortran5",
+    "libgomp.so.1": "libgomp1",
+    "libquadmath.so.0": "libquadmath0",
+}
+_NOT_FOUND = re.compile(r"([\w.+-]+\.so(?:\.\d+)*): cannot open shared object file")
+
+
+class OpenSeesUnavailable(ImportError):
+    """openseespy is not installed, or is installed but cannot load.
+
+    Attributes
+    ----------
+    reason : str
+        Short reason, e.g. ``"openseespy cannot load (RuntimeError: ...: needs the system
+        library libblas.so.3; apt-get install libblas3)"``.
+    """
+
+    def __init__(self, message: str, reason: str):
+        super().__init__(message)
+        self.reason = reason
+
+
+def openseespy_installed() -> bool:
+    """Whether openseespy is installed (found by the import system), loadable or not."""
+    try:
+        return importlib.util.find_spec("openseespy") is not None
+    except (ImportError, ValueError):  # a broken or half-removed install
+        return False
+
+
+def _import_opensees():
+    return importlib.import_module("openseespy.opensees")
+
+
+def _chain(exc: BaseException) -> list[BaseException]:
+    """``exc`` and the exceptions it was raised from or during, outermost first."""
+    out: list[BaseException] = []
+    while exc is not None and exc not in out:
+        out.append(exc)
+        exc = exc.__cause__ or exc.__context__
+    return out
+
+
+def _missing_library(exc: BaseException) -> str | None:
+    """The shared library whose absence made the import fail, from the exception chain."""
+    for e in reversed(_chain(exc)):
+        m = _NOT_FOUND.search(str(e))
+        if m:
+            return m.group(1)
+    return None
+
+
+def _bundled_library(name: str) -> Path | None:
+    """The openseespy Linux wheel's own copy of the shared library ``name``, if it ships one."""
+    try:
+        spec = importlib.util.find_spec("openseespylinux")
+    except (ImportError, ValueError):
+        return None
+    if spec is None or not spec.submodule_search_locations:
+        return None
+    for root in spec.submodule_search_locations:
+        path = Path(root) / "lib" / name
+        if path.is_file():
+            return path
+    return None
+
+
+def _preload_bundled(name: str) -> bool:
+    """Load the wheel's bundled ``name`` so that the libraries needing it find it loaded."""
+    path = _bundled_library(name)
+    if path is None:
+        return False
+    try:
+        ctypes.CDLL(str(path))
+    except OSError:
+        return False
+    return True
+
+
+def _load_failure(exc: BaseException, missing: str | None) -> str:
+    head = f"{type(exc).__name__}: {str(exc).strip() or 'no message'}"
+    if missing is not None:
+        package = _SYSTEM_PACKAGES.get(missing)
+        fix = f"apt-get install {package}" if package else "install the package that provides it"
+        return f"openseespy cannot load ({head}: needs the system library {missing}; {fix})"
+    root = _chain(exc)[-1]
+    if root is not exc:
+        head += f"; cause {type(root).__name__}: {str(root).strip()}"
+    return f"openseespy cannot load ({head})"
+
+
+def _load():
+    """``(module, None)`` where openseespy loads, else ``(None, reason)``."""
+    if not openseespy_installed():
+        return None, "openseespy is not installed; `pip install femld[validation]` installs it"
+    tried: set[str] = set()
+    while True:
+        try:
+            return _import_opensees(), None
+        except Exception as e:  # openseespy turns every load failure into a RuntimeError
+            missing = _missing_library(e)
+            # retry once per bundled library; a library it still lacks ends the attempt
+            if missing is None or missing in tried or not _preload_bundled(missing):
+                return None, _load_failure(e, missing)
+            tried.add(missing)
+
+
+def opensees_unavailable() -> str | None:
+    """Why the OpenSees check cannot run here (a one-line reason), or None where it can."""
+    return _load()[1]
+
 
 def require_opensees():
-    """The ``openseespy.opensees`` module, or an ImportError naming the ``validation`` extra."""
-    try:
-        import openseespy.opensees as ops
-    except ImportError as e:  # pragma: no cover - depends on the environment
-        raise ImportError(_MISSING) from e
-    return ops
+    """The ``openseespy.opensees`` module.
+
+    Raises
+    ------
+    OpenSeesUnavailable
+        An ``ImportError`` naming the ``validation`` extra where openseespy is not installed,
+        or the missing system library (and its package) where it is installed but cannot load.
+    """
+    ops, reason = _load()
+    if ops is not None:
+        return ops
+    if not openseespy_installed():
+        raise OpenSeesUnavailable(_MISSING, reason)
+    raise OpenSeesUnavailable(f"the OpenSees cross-check cannot run: {reason}", reason)
 
 
 @dataclass(frozen=True)
