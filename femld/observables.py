@@ -34,6 +34,24 @@ Simple shear (scenes with ``model.shear``):
     0 for an affine deformation, NaN at ``gamma = 0``.  Evaluated on the instantaneous state
     (time averages of it include thermal excursions; the strain sweep also reports the
     non-affinity of the time-averaged displacement).
+
+Zero-variance estimators (``observe: [{name: shear_force, estimator: zero-variance}]``, summary
+key ``shear_force:zv``, ``energy[f1]:zv`` with a filament): the observable plus the Stein
+control variate ``r(q) . y`` of :class:`femld.estimators.ZeroVariance`, ``r = f - P^T grad U``
+the reduced residual and ``y = K_t(q0)^-1 grad_q O(q0)`` fixed at the athermal equilibrium
+``q0``.  Same mean as the observable under exact sampling of ``exp(-U_eff / kT)``, with the
+harmonic part of its fluctuation removed (for ``shear_force`` on a thermal network the variance
+falls by the inverse of the relative anharmonicity, thousands of times at small ``kT``; an
+observable whose gradient vanishes at ``q0``, such as the energy of a network without external
+loads, keeps its quadratic fluctuation).  Valid for exact stationary sampling only: the
+``metropolis`` integrator, or linear models under ``implicit`` with consistent noise and
+``theta = 1/2`` or ``stationary: exact``; under a biased integrator (``euler-maruyama``,
+``implicit`` on nonlinear models) the mean shifts by the integrator's bias of ``<r . y>``
+(:func:`femld.estimators.zero_variance_valid` says which).  Every observable that is a smooth
+function of ``x`` has one; an observable may give its gradient ``grad(model, q, fi)`` in reduced
+coordinates (``energy``, ``shear_force``, ``shear_stress``, ``midpoint_deflection``,
+``midpoint_w2`` do), otherwise central finite differences at ``q0`` are used.  The set-up (one
+static solve, one tangent factorisation, one solve per observable) runs once per compile.
 """
 
 from __future__ import annotations
@@ -44,6 +62,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from . import registry
+from .estimators import AthermalExpansion, ZeroVariance
 from .model import ModelError
 
 __all__ = [
@@ -58,23 +77,39 @@ __all__ = [
 
 @dataclass(frozen=True)
 class Observable:
-    """A registered observable: ``fn(model, x, filament_index_or_None) -> (B,)``."""
+    """A registered observable: ``fn(model, x, filament_index_or_None) -> (B,)``.
+
+    ``grad(model, q, filament_index_or_None) -> (n_red,)``, when given, is the exact gradient
+    ``dO/dq`` at one reduced state ``q`` (n_red,), used by the zero-variance estimator; without
+    it the estimator differentiates ``fn`` by central finite differences.
+    """
 
     name: str
     fn: Callable
     needs_ea: bool = False
     doc: str = ""
     needs_shear: bool = False
+    grad: Callable | None = None
 
 
-def _reg(name: str, needs_ea: bool = False, needs_shear: bool = False):
+def _reg(name: str, needs_ea: bool = False, needs_shear: bool = False, grad=None):
     def deco(fn):
         registry.observables.register(name)(
-            Observable(name, fn, needs_ea, fn.__doc__ or "", needs_shear)
+            Observable(name, fn, needs_ea, fn.__doc__ or "", needs_shear, grad)
         )
         return fn
 
     return deco
+
+
+def _reduce_full(model, gx: np.ndarray) -> np.ndarray:
+    """Gradient in reduced coordinates ``P^T g`` of a full-DOF gradient ``g`` (n_full,)."""
+    return np.asarray(model.P.T @ gx)
+
+
+def _reduce_element(model, ge: np.ndarray) -> np.ndarray:
+    """``G^T g`` for a gradient ``g`` (n_el, 2 nd) with respect to the element DOFs."""
+    return np.asarray(model.element_gather.T @ ge.ravel())
 
 
 def _fil(model, fi):
@@ -107,14 +142,24 @@ def midpoint_selectors(model, fi=None) -> list[np.ndarray]:
     return out
 
 
-@_reg("midpoint_w2")
+def _midpoint_w2_grad(model, q, fi):
+    A = np.stack(midpoint_selectors(model, fi), axis=1)
+    w = model.full(q) @ A
+    return _reduce_full(model, A @ (2.0 * w / A.shape[1]))
+
+
+@_reg("midpoint_w2", grad=_midpoint_w2_grad)
 def _midpoint_w2(model, x, fi):
     """Mean square transverse deflection of the midpoint node (per transverse direction)."""
     A = np.stack(midpoint_selectors(model, fi), axis=1)
     return np.mean((x @ A) ** 2, axis=-1)
 
 
-@_reg("midpoint_deflection")
+def _midpoint_deflection_grad(model, q, fi):
+    return _reduce_full(model, midpoint_selectors(model, fi)[0])
+
+
+@_reg("midpoint_deflection", grad=_midpoint_deflection_grad)
 def _midpoint_deflection(model, x, fi):
     """Signed transverse deflection of the midpoint node."""
     return x @ midpoint_selectors(model, fi)[0]
@@ -136,7 +181,15 @@ def _elements_of(model, fi):
     return slice(None) if fi is None else model.filaments[fi].elements
 
 
-@_reg("energy")
+def _energy_grad(model, q, fi):
+    # dU/dx_e is the element internal force; elements outside the filament contribute nothing
+    fe = model.elements.internal_force(model.element_dofs(model.full(q)))
+    mask = np.zeros(model.n_elements)
+    mask[_elements_of(model, fi)] = 1.0
+    return _reduce_element(model, fe * mask[:, None])
+
+
+@_reg("energy", grad=_energy_grad)
 def _energy(model, x, fi):
     """Elastic energy of the filament (or of the whole model when no filament is named)."""
     return model.elements.energy(model.element_dofs(x))[..., _elements_of(model, fi)].sum(-1)
@@ -160,13 +213,24 @@ def plate_force(model, x: np.ndarray) -> np.ndarray:
     return g - model.plate_load
 
 
-@_reg("shear_force", needs_shear=True)
+def _plate_force_grad(model, q) -> np.ndarray:
+    """``dF/dq``: the plate rows of the element tangents, ``G^T (K_e sel_e)`` (K_e symmetric)."""
+    Ke = model.elements.tangent_stiffness(model.element_dofs(model.full(q)))
+    sel = model.plate_selector.reshape(model.n_elements, -1)
+    return _reduce_element(model, np.einsum("eij,ei->ej", Ke, sel))
+
+
+@_reg("shear_force", needs_shear=True, grad=lambda model, q, fi: _plate_force_grad(model, q))
 def _shear_force(model, x, fi):
     """x-force the plate exerts on the network (simple shear)."""
     return plate_force(model, x)
 
 
-@_reg("shear_stress", needs_shear=True)
+@_reg(
+    "shear_stress",
+    needs_shear=True,
+    grad=lambda model, q, fi: _plate_force_grad(model, q) / model.shear.height**2,
+)
 def _shear_stress(model, x, fi):
     """Shear stress tau = F / H^2 (simple shear, the paper's convention)."""
     return plate_force(model, x) / model.shear.height**2
@@ -194,18 +258,30 @@ def _nonaffinity(model, x, fi):
 
 @dataclass(frozen=True)
 class BoundObservable:
+    """An observable resolved against a model; ``control`` adds the zero-variance term."""
+
     key: str
     obs: Observable
     filament_index: int | None
+    control: ZeroVariance | None = None
 
     def __call__(self, model, x):
-        return self.obs.fn(model, x, self.filament_index)
+        v = self.obs.fn(model, x, self.filament_index)
+        if self.control is not None:
+            v = np.asarray(v, float) + self.control.correction(x)
+        return v
 
 
 def compile_observables(model, specs) -> list[BoundObservable]:
-    """Resolve scene observable specs against a model (checks EA needs and filament names)."""
+    """Resolve scene observable specs against a model (checks EA needs and filament names).
+
+    Specs with ``estimator: zero-variance`` get a :class:`~femld.estimators.ZeroVariance`
+    control; the athermal equilibrium and the tangent factorisation they share are computed
+    once, on the first such spec.
+    """
     ids = [m.id for m in model.filaments]
     out = []
+    expansion = None
     for s in specs:
         obs = registry.observables.get(s.name)
         if obs.needs_ea and model.linear:
@@ -219,7 +295,17 @@ def compile_observables(model, specs) -> list[BoundObservable]:
                 "{gamma: ...} to the scene or drop the observable"
             )
         fi = None if s.filament is None else ids.index(s.filament)
-        out.append(BoundObservable(s.key, obs, fi))
+        control = None
+        if getattr(s, "estimator", "plain") == "zero-variance":
+            if expansion is None:
+                expansion = AthermalExpansion(model, s.key)
+            control = ZeroVariance(
+                expansion,
+                lambda x, obs=obs, fi=fi: obs.fn(model, x, fi),
+                None if obs.grad is None else (lambda q, obs=obs, fi=fi: obs.grad(model, q, fi)),
+                key=s.key,
+            )
+        out.append(BoundObservable(s.key, obs, fi, control))
     return out
 
 

@@ -28,6 +28,7 @@ from pydantic import (
     PositiveFloat,
     PositiveInt,
     field_validator,
+    model_serializer,
     model_validator,
 )
 
@@ -446,10 +447,24 @@ class RunSpec(_Frozen):
 
 
 class ObservableSpec(_Frozen):
-    """An observable by registry name, optionally restricted to one filament."""
+    """An observable by registry name, optionally restricted to one filament.
+
+    Attributes
+    ----------
+    name : str
+        Registry name (``shear_force``, ``energy``, ...).
+    filament : str, optional
+        Restrict the observable to this filament.
+    estimator : {"plain", "zero-variance"}
+        ``plain``: the observable itself.  ``zero-variance``: the observable plus a Stein
+        control variate of zero mean under the Boltzmann distribution (same mean, far smaller
+        variance; needs a bath and exact stationary sampling, see
+        :class:`femld.estimators.ZeroVariance`).  A scene may observe both versions.
+    """
 
     name: str
     filament: str | None = None
+    estimator: Literal["plain", "zero-variance"] = "plain"
 
     @field_validator("name")
     @classmethod
@@ -457,10 +472,20 @@ class ObservableSpec(_Frozen):
         registry.observables.get(name)
         return name
 
+    @model_serializer(mode="wrap")
+    def _omit_plain(self, handler):
+        # the default estimator is left out, so scenes without one serialise as before
+        d = handler(self)
+        if isinstance(d, dict) and d.get("estimator") == "plain":
+            del d["estimator"]
+        return d
+
     @property
     def key(self) -> str:
-        """Key in ``summary.json``: ``name`` or ``name[filament]``."""
-        return self.name if self.filament is None else f"{self.name}[{self.filament}]"
+        """Key in ``summary.json``: ``name`` or ``name[filament]``, with the suffix ``:zv`` for
+        the zero-variance estimator (``shear_force:zv``, ``energy[f1]:zv``)."""
+        base = self.name if self.filament is None else f"{self.name}[{self.filament}]"
+        return base if self.estimator == "plain" else f"{base}:zv"
 
 
 class RecordSpec(_Frozen):
