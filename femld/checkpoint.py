@@ -168,6 +168,7 @@ class Checkpoint:
     samples_rows: int
     samples_sha256: str
     options: dict[str, Any] = field(default_factory=dict)
+    accepted: np.ndarray | None = None  #: accepted moves per member (Metropolis integrators)
     _samples: bytes = b""
 
     @property
@@ -178,7 +179,14 @@ class Checkpoint:
 
     def state(self) -> State:
         """The saved state, with its random stream where it was."""
-        return State(q=self.q.copy(), t=self.t, step=self.step, rng=_rng_from_state(self.rng_state))
+        acc = None if self.accepted is None else self.accepted.copy()
+        return State(
+            q=self.q.copy(),
+            t=self.t,
+            step=self.step,
+            rng=_rng_from_state(self.rng_state),
+            accepted=acc,
+        )
 
     @property
     def row_len(self) -> int:
@@ -251,6 +259,7 @@ def load_checkpoint(path) -> Checkpoint:
         samples_rows=int(_scalar(arrays, "samples_rows", path)),
         samples_sha256=str(_scalar(arrays, "samples_sha256", path)),
         options=json.loads(str(_scalar(arrays, "options", path))),
+        accepted=np.asarray(arrays["accepted"], np.int64) if "accepted" in arrays else None,
     )
     sp = samples_path(path)
     n = ck.samples_rows * ck.row_len * 8
@@ -381,6 +390,8 @@ class CheckpointReporter(Reporter):
             "samples_sha256": np.array(self._hash.hexdigest()),
             "options": np.array(json.dumps(self.options)),
         }
+        if snap.accepted is not None:  # the accept/reject count is part of the state
+            arrays["accepted"] = np.array(snap.accepted, np.int64)
         _write_atomic(self.path, arrays)
         self.written.append(int(snap.step))
 

@@ -103,6 +103,8 @@ def cmd_run(args) -> int:
     if not args.quiet:
         s = res.summary
         print(f"{s['steps']} steps x ensemble {s['ensemble']} in {s['wall_s']:.2f} s")
+        if "acceptance" in s:
+            print(f"  acceptance: {s['acceptance']:.3f} (Metropolis; exact equilibrium)")
         _print_obs(s)
         print(f"summary: {dest}")
     return 0

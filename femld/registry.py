@@ -108,6 +108,7 @@ integrators = Registry(
         "femld.integrators.euler_maruyama",
         "femld.integrators.finite_axial_drag",
         "femld.integrators.implicit",
+        "femld.integrators.metropolis",
     ),
 )
 observables = Registry("observable", "femld.observables", ("femld.observables",))

@@ -29,7 +29,7 @@ from .observables import compile_observables, evaluate
 from .reporters.base import Snapshot
 from .scene import ObservableSpec, RunSpec
 
-__all__ = ["Simulation", "Result", "NonFiniteError", "summarize"]
+__all__ = ["Simulation", "Result", "NonFiniteError", "BoundsError", "summarize"]
 
 
 class NonFiniteError(FloatingPointError):
@@ -38,6 +38,11 @@ class NonFiniteError(FloatingPointError):
     def __init__(self, message: str, result: Result):
         super().__init__(message)
         self.result = result
+
+
+class BoundsError(NonFiniteError):
+    """The state left a physical bound (energy, displacement); ``result`` holds what was
+    recorded before."""
 
 
 @dataclass
@@ -140,8 +145,12 @@ class Simulation:
         Show a progress bar on stderr (only when stderr is a terminal).
     """
 
-    #: state finiteness is checked at least every this many steps
+    #: state finiteness and bounds are checked at least every this many steps
     CHECK_EVERY = 1000
+    #: a thermal run stops when its energy exceeds the starting one by this many n_dof kT
+    ENERGY_BOUND_KT = 100.0
+    #: any run stops when a node moves by more than this many times the model's size
+    DISPLACEMENT_BOUND = 100.0
     #: up to this many free DOFs the run limits BLAS to one thread: the dense products and
     #: solves of small models are far cheaper than the threads' start-up and contention
     #: (measured 1.7 ms against 12 ms per implicit step of a 309-DOF network on 2 cores)
@@ -164,8 +173,18 @@ class Simulation:
         self.observables = compile_observables(model, specs)
         self.progress = progress
         self.n_steps = max(1, int(round(run.t_end / integrator.dt)))
+        #: how the run starts (``summary["start"]``): run.start or its default
+        self.start = run.start or ("equilibrium" if model.bath is not None else "reference")
 
     def initial_state(self, q0=None) -> State:
+        """State at ``t = 0``: ``q0`` when given, else what ``run.start`` asks for
+        (:func:`femld.start.initial_states`: an equilibrium draw by default with a bath)."""
+        if q0 is None:
+            from .start import initial_states
+
+            q0 = initial_states(self.model, self.run_spec)
+        else:
+            self.start = "given state"
         return State.initial(self.model, self.run_spec.ensemble, self.run_spec.seed, q0)
 
     def run(self, state: State | None = None) -> Result:
@@ -212,11 +231,14 @@ class Simulation:
                 times.append(st.t)
                 steps.append(st.step)
             if due:
-                snap = Snapshot(step=st.step, t=st.t, q=st.q, x=x, observables=vals)
+                snap = Snapshot(
+                    step=st.step, t=st.t, q=st.q, x=x, observables=vals, accepted=st.accepted
+                )
                 for r in due:
                     r.report(self, snap)
 
         error: BaseException | None = None
+        self._set_bounds(state)
         try:
             for r in reps:
                 r.start(self, state)
@@ -236,6 +258,7 @@ class Simulation:
                         "samples recorded before that are kept",
                         result(state),
                     )
+                self._check_bounds(state, new, len(times), result)
                 state = new
                 gather(state)
                 bar.update(state.step)
@@ -248,9 +271,74 @@ class Simulation:
                 r.close(self, state, error)
         return result(state)
 
+    def _set_bounds(self, state: State) -> None:
+        """Physical bounds of the run (see :meth:`_check_bounds`)."""
+        from .assembly import total_energy
+
+        model = self.model
+        size = float(np.ptp(model.X, axis=0).max()) if len(model.X) > 1 else 1.0
+        self._x_bound = self.DISPLACEMENT_BOUND * max(size, 1e-300)
+        self._E_bound = None
+        if model.bath is not None:
+            E0 = float(np.max(total_energy(model, state.q)))
+            self._E_bound = E0 + self.ENERGY_BOUND_KT * model.n_red * float(model.bath.kT)
+
+    def _check_bounds(self, old: State, new: State, n_kept: int, result) -> None:
+        """Stop a run whose state left its physical bounds: energy above the starting energy
+        plus :attr:`ENERGY_BOUND_KT` ``n_dof kT`` (thermal runs; a thermal excursion that far
+        has probability ``< exp(-ENERGY_BOUND_KT n_dof)``), or a displacement larger than
+        :attr:`DISPLACEMENT_BOUND` times the model's size.  Raises :class:`BoundsError` with
+        the same shape of message as a non-finite state."""
+        from .assembly import total_energy
+
+        model = self.model
+        x = model.full(new.q)
+        nd = model.node_dofs
+        trans = np.asarray(model.elements.translation_dofs)
+        u = x.reshape(x.shape[0], -1, nd)[:, :, trans]
+        umax = np.abs(u).max(axis=(1, 2))
+        what = None
+        if np.any(umax > self._x_bound):
+            b = int(np.argmax(umax))
+            node = int(np.argmax(np.abs(u[b]).max(axis=1)))
+            fi, j = model.dof_owner[node]
+            what = (
+                b,
+                f"displacement {umax[b]:.3g} at filament {model.filaments[fi].id!r} node {j} "
+                f"exceeds {self.DISPLACEMENT_BOUND:g} times the model size "
+                f"({self._x_bound:.3g})",
+            )
+        elif self._E_bound is not None:
+            E = total_energy(model, new.q)
+            if np.any(E > self._E_bound):
+                b = int(np.argmax(E))
+                Ue = model.elements.energy(model.element_dofs(x[b]))
+                e = int(np.argmax(Ue))
+                fi, j = next(
+                    (k, int(np.flatnonzero(m.elements == e)[0]))
+                    for k, m in enumerate(model.filaments)
+                    if e in m.elements
+                )
+                what = (
+                    b,
+                    f"energy {E[b]:.6g} above the bound {self._E_bound:.6g} (starting energy + "
+                    f"{self.ENERGY_BOUND_KT:g} n_dof kT), largest in filament "
+                    f"{model.filaments[fi].id!r} element {j}",
+                )
+        if what is None:
+            return
+        b, text = what
+        raise BoundsError(
+            f"the state left its physical bounds between step {old.step} (t = {old.t:.6g}) and "
+            f"step {new.step} (t = {new.t:.6g}), ensemble member {b}: {text}; the integrator or "
+            f"its time step is unstable for this model; {n_kept} samples recorded before that "
+            "are kept",
+            result(old),
+        )
+
     def _summary(self, r: Result, wall: float) -> dict[str, Any]:
         model, spec = self.model, self.run_spec
-        return {
+        out = {
             "observables": summarize(r.times, r.samples, spec.burn_in),
             "steps": int(r.state.step),
             "wall_s": wall,
@@ -261,9 +349,13 @@ class Simulation:
             "burn_in": spec.burn_in,
             "sample_every": spec.sample_every,
             "integrator": self.integrator.name,
+            "start": self.start,
             "element": model.spec.element,
             "n_elements": model.n_elements,
             "n_dofs": model.n_red,
             "active_terms": list(model.terms),
             "femld_version": __version__,
         }
+        if r.state.accepted is not None and r.state.step > 0:
+            out["acceptance"] = float(r.state.accepted.mean() / r.state.step)
+        return out

@@ -16,7 +16,14 @@ import scipy.sparse.linalg as spla
 
 from .assembly import internal_force, tangent_stiffness, total_energy
 
-__all__ = ["solve_static", "StaticResult", "ConvergenceError"]
+__all__ = [
+    "solve_static",
+    "StaticResult",
+    "ConvergenceError",
+    "stable_minimum",
+    "descend",
+    "STABILITY_MAX_DOFS",
+]
 
 
 class ConvergenceError(RuntimeError):
@@ -88,3 +95,55 @@ def solve_static(model, q0=None, tol: float = 1e-10, max_iter: int = 50) -> Stat
     raise ConvergenceError(
         f"Newton did not converge in {max_iter} iterations (residual {rn:.3g}, scale {scale:.3g})"
     )
+
+
+#: free DOFs up to which athermal equilibria are checked for stability (dense eigenvalues)
+STABILITY_MAX_DOFS = 1500
+
+
+def stable_minimum(model, q: np.ndarray, tol: float = 1e-10) -> np.ndarray:
+    """``q`` itself when it is a local energy minimum, else a nearby minimum: a saddle is left
+    along its softest mode, both ways, for the lower of the two neighbouring minima (used by
+    :func:`femld.networks.shear.athermal_response` and :mod:`femld.start`); unchecked above
+    :data:`STABILITY_MAX_DOFS` free DOFs."""
+    if model.n_red > STABILITY_MAX_DOFS or model.linear:
+        return q
+    K = tangent_stiffness(model, q).toarray()
+    lam, V = np.linalg.eigh(0.5 * (K + K.T))
+    if lam[0] >= -1e-9 * np.abs(lam).max():
+        return q
+    v = V[:, 0]
+    # a kick of 1e-3 of the model size at the largest node motion: far beyond rounding
+    amp = 1e-3 * float(np.ptp(model.X, axis=0).max()) / np.abs(v).max()
+    best, E_best = q, np.inf
+    for sign in (1.0, -1.0):
+        qm = descend(model, q + sign * amp * v, tol)
+        E = float(total_energy(model, qm[None])[0])
+        if E < E_best:
+            best, E_best = qm, E
+    return best
+
+
+def descend(model, q: np.ndarray, tol: float, max_iter: int = 300) -> np.ndarray:
+    """Newton with the Hessian shifted positive definite and an energy line search: descends
+    to a local minimum from a start near a saddle (dense; small models)."""
+    f = model.f
+    scale = max(np.linalg.norm(f), np.linalg.norm(internal_force(model, np.zeros_like(q))), 1e-300)
+    E = float(total_energy(model, q[None])[0])
+    for _ in range(max_iter):
+        r = f - internal_force(model, q)
+        K = tangent_stiffness(model, q).toarray()
+        lam, V = np.linalg.eigh(0.5 * (K + K.T))
+        if np.linalg.norm(r) <= tol * scale and lam[0] > 0:
+            break
+        mu = max(0.0, -lam[0]) + 1e-6 * np.abs(lam).max()
+        dq = V @ ((V.T @ r) / (lam + mu))
+        alpha = 1.0
+        while alpha > 1e-10:
+            qt = q + alpha * dq
+            Et = float(total_energy(model, qt[None])[0])
+            if Et <= E + 1e-12 * abs(E):
+                break
+            alpha *= 0.5
+        q, E = qt, Et
+    return q

@@ -36,12 +36,17 @@ class State:
         Steps taken since ``t = 0``.
     rng : numpy.random.Generator
         The random stream; never touched on a model without a bath.
+    accepted : ndarray (B,) of int, optional
+        Moves accepted by each member since ``t = 0`` (Metropolis-adjusted integrators; None
+        for the others).  Part of the state: checkpoints store it, so a resumed run reports
+        the same acceptance as the uninterrupted one.
     """
 
     q: np.ndarray
     t: float
     step: int
     rng: np.random.Generator
+    accepted: np.ndarray | None = None
 
     @classmethod
     def initial(cls, model, ensemble: int, seed: int, q0: np.ndarray | None = None) -> State:

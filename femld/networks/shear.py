@@ -102,13 +102,14 @@ def athermal_response(network, strains: Sequence[float], tol: float = 1e-9, max_
     within Newton's basin; when Newton fails the strain increment is halved (up to
     ``max_halvings`` times) and the intermediate equilibria are used as stepping stones.
 
-    Newton converges to any stationary point.  Up to :data:`STABILITY_MAX_DOFS` free DOFs the
+    Newton converges to any stationary point.  Up to :data:`femld.static.STABILITY_MAX_DOFS`
+    free DOFs the
     tangent of every equilibrium is checked: at a saddle (a negative eigenvalue, e.g. a
     compressed filament that has not yet buckled sideways) the state leaves it along the
     softest mode, both ways, and descends to the lower of the two local minima, so the
     athermal curve follows stable equilibria, as a thermal (or real) network does.
     """
-    from ..static import ConvergenceError, solve_static
+    from ..static import ConvergenceError, solve_static, stable_minimum
 
     spec = network.model if isinstance(network, Scene) else network
     if isinstance(spec, Model):
@@ -125,7 +126,7 @@ def athermal_response(network, strains: Sequence[float], tol: float = 1e-9, max_
             x_guess = x_from + model.affine_displacement(g - g_from)
             q0 = np.asarray(model.P.T @ (x_guess - model.x0))
         res = solve_static(model, q0=q0, tol=tol, max_iter=80)
-        q = _stable_minimum(model, res.q, tol)
+        q = stable_minimum(model, res.q, tol)
         if q is not res.q:
             res = solve_static(model, q0=q, tol=tol, max_iter=80)
         return model, res
@@ -150,60 +151,6 @@ def athermal_response(network, strains: Sequence[float], tol: float = 1e-9, max_
         afn = float(nonaffinity(model, x)[0])
         out.append((g, F, afn, res.q))
     return out
-
-
-#: free DOFs up to which athermal equilibria are checked for stability (dense eigenvalues)
-STABILITY_MAX_DOFS = 1500
-
-
-def _stable_minimum(model, q: np.ndarray, tol: float) -> np.ndarray:
-    """``q`` itself when it is a local energy minimum, else a nearby minimum (see
-    :func:`athermal_response`); unchecked above :data:`STABILITY_MAX_DOFS`."""
-    from ..assembly import tangent_stiffness, total_energy
-
-    if model.n_red > STABILITY_MAX_DOFS or model.linear:
-        return q
-    K = tangent_stiffness(model, q).toarray()
-    lam, V = np.linalg.eigh(0.5 * (K + K.T))
-    if lam[0] >= -1e-9 * np.abs(lam).max():
-        return q
-    v = V[:, 0]
-    # a kick of 1e-3 of the model size at the largest node motion: far beyond rounding
-    amp = 1e-3 * float(np.ptp(model.X, axis=0).max()) / np.abs(v).max()
-    best, E_best = q, np.inf
-    for sign in (1.0, -1.0):
-        qm = _descend(model, q + sign * amp * v, tol)
-        E = float(total_energy(model, qm[None])[0])
-        if E < E_best:
-            best, E_best = qm, E
-    return best
-
-
-def _descend(model, q: np.ndarray, tol: float, max_iter: int = 300) -> np.ndarray:
-    """Newton with the Hessian shifted positive definite and an energy line search: descends
-    to a local minimum from a start near a saddle (dense; small models)."""
-    from ..assembly import internal_force, tangent_stiffness, total_energy
-
-    f = model.f
-    scale = max(np.linalg.norm(f), np.linalg.norm(internal_force(model, np.zeros_like(q))), 1e-300)
-    E = float(total_energy(model, q[None])[0])
-    for _ in range(max_iter):
-        r = f - internal_force(model, q)
-        K = tangent_stiffness(model, q).toarray()
-        lam, V = np.linalg.eigh(0.5 * (K + K.T))
-        if np.linalg.norm(r) <= tol * scale and lam[0] > 0:
-            break
-        mu = max(0.0, -lam[0]) + 1e-6 * np.abs(lam).max()
-        dq = V @ ((V.T @ r) / (lam + mu))
-        alpha = 1.0
-        while alpha > 1e-10:
-            qt = q + alpha * dq
-            Et = float(total_energy(model, qt[None])[0])
-            if Et <= E + 1e-12 * abs(E):
-                break
-            alpha *= 0.5
-        q, E = qt, Et
-    return q
 
 
 class _MeanDisplacement(Reporter):

@@ -29,6 +29,8 @@ class Snapshot:
         Full displacement ``P q + x0``.
     observables : dict of ndarray (B,)
         Values of the run's observables (empty when none were requested).
+    accepted : ndarray (B,) of int, optional
+        Moves accepted by each member since ``t = 0`` (Metropolis-adjusted integrators).
     """
 
     step: int
@@ -36,6 +38,7 @@ class Snapshot:
     q: np.ndarray
     x: np.ndarray
     observables: dict[str, np.ndarray] = field(default_factory=dict)
+    accepted: np.ndarray | None = None
 
 
 class Reporter:

@@ -17,6 +17,8 @@ timelines
     default 0); rerun stores these as float32, the exact state is ``femld/state``.
 ``observables/<key>`` (Scalars)
     the ensemble mean of each observable of the run at the frame.
+``femld/acceptance`` (Scalars)
+    Metropolis integrators: the ensemble's acceptance rate since ``t = 0`` at the frame.
 static
     ``femld/scene`` (TextDocument: the scene YAML, ``Scene.to_yaml``), ``femld/meta`` (recording
     format, femld version, seed, ensemble size, integrator settings, ...), ``supports`` and
@@ -64,6 +66,7 @@ E_META = "femld/meta"
 E_SCENE = "femld/scene"
 E_STATUS = "femld/status"
 E_STATE = "femld/state"
+E_ACCEPTANCE = "femld/acceptance"
 E_SUPPORTS = "supports"
 E_XLINKS = "crosslinks"
 TL_STEP = "step"
@@ -254,6 +257,7 @@ class RerunReporter(Reporter):
             self._eid[p] = 2 + k
         for k, (p, _, _) in enumerate(self._fils):
             self._eid[p] = 2 + len(self._obs_paths) + k
+        self._eid[E_ACCEPTANCE] = 2 + len(self._obs_paths) + len(self._fils)
         meta = {
             "format": FORMAT,
             "femld_version": __version__,
@@ -305,6 +309,8 @@ class RerunReporter(Reporter):
         self._q.append(np.array(snap.q, dtype=np.float64, copy=True))
         for k in self._obs_keys:
             self._obs[k].append(float(np.mean(snap.observables[k])))
+        if snap.accepted is not None and snap.step > 0:
+            self._acc.append((int(snap.step), float(np.mean(snap.accepted)) / snap.step))
         xm = snap.x[self.member]
         for k, (_, X0, idx) in enumerate(self._fils):
             self._pos[k].append(X0 + xm[idx])
@@ -348,6 +354,7 @@ class RerunReporter(Reporter):
         self._q: list[np.ndarray] = []
         self._obs: dict[str, list[float]] = {k: [] for k in self._obs_keys}
         self._pos: list[list[np.ndarray]] = [[] for _ in self._fils]
+        self._acc: list[tuple[int, float]] = []
 
     def _send_static(self, path: str, columns) -> None:
         from rerun.chunk import Chunk
@@ -400,6 +407,14 @@ class RerunReporter(Reporter):
         self._temporal(E_STATE, idx, cols, steps)
         for k, path in zip(self._obs_keys, self._obs_paths, strict=True):
             self._temporal(path, idx, rr.Scalars.columns(scalars=np.asarray(self._obs[k])), steps)
+        if self._acc:  # Metropolis integrators: acceptance rate since t = 0 at each frame
+            a_steps = np.array([a[0] for a in self._acc], np.int64)
+            a_idx = [
+                rr.TimeColumn(TL_STEP, sequence=a_steps),
+                rr.TimeColumn(TL_TIME, duration=times[np.isin(steps, a_steps)]),
+            ]
+            a_val = np.array([a[1] for a in self._acc])
+            self._temporal(E_ACCEPTANCE, a_idx, rr.Scalars.columns(scalars=a_val), a_steps)
         Strips = rr.LineStrips2D if self._dim == 2 else rr.LineStrips3D
         for k, (path, _, _) in enumerate(self._fils):
             self._temporal(path, idx, Strips.columns(strips=self._pos[k]), steps)

@@ -1,0 +1,534 @@
+r"""``metropolis``: Metropolis-adjusted linearly implicit step, exact equilibrium at any ``dt``.
+
+Target: the Boltzmann distribution of the discrete model on its slow DOFs ``s``,
+
+.. math:: \pi(s) \propto \exp(-U_\mathrm{eff}(s)/kT), \qquad
+          U_\mathrm{eff}(s) = \min_a \big[U(s, a) - f\cdot x\big],
+
+with ``a`` the drag-free DOFs (axial DOFs with ``xi_axial = 0``, frictionless twist) held at
+equilibrium: the fast-axial limit that ``euler-maruyama`` and ``implicit`` simulate, in the
+fixed and the co-rotational frame alike.  With ``xi_axial > 0`` every DOF is slow and the target
+is ``exp(-U/kT)``; on the linear path it is ``N(K^-1 f, kT K^-1)``.
+
+Proposal (one linearised implicit step of the overdamped dynamics ``C s' = -grad U_eff + F``):
+
+.. math:: A(s)\,\Delta = -\Delta t\, g(s) + \sqrt{\Delta t}\,\xi, \qquad
+          A = C_{ss} + \theta\,\Delta t\,H(s), \quad
+          \xi \sim N\big(0,\ 2kT\,N(s)\big), \quad N = C_{ss} + (\theta - \tfrac12)\Delta t\,H(s),
+
+with ``g = grad U_eff`` (the slow residual with the fast DOFs at equilibrium, negated) and
+``H`` its Hessian, the Schur complement ``K_ss - K_sf K_ff^-1 K_fs`` of the tangent.  The
+proposal is Gaussian, ``s' ~ N(s + mu, Sigma)`` with ``Sigma = 2 kT dt A^-1 N A^-T``, and is
+accepted with the Metropolis-Hastings probability
+
+.. math:: \alpha = \min\Big(1,\ \frac{\pi(s')\,q(s \mid s')}{\pi(s)\,q(s' \mid s)}\Big), \quad
+          \log q(s' \mid s) = -\frac{w^T N(s)^{-1} w}{4 kT \Delta t} + \log|\det A(s)|
+          - \tfrac12 \log\det N(s),
+
+``w = A(s)(s' - s) + dt g(s)``, evaluated with the tangent at both ends of the move.  A rejected
+move keeps the state; time advances either way.  So the chain is exactly stationary with respect
+to ``pi`` for any ``dt`` (up to round-off): no time-step bias on any observable.
+
+On a linear model (``H = K``) the proposal is ``s' = M s + b + D z`` with ``M = f(C^-1 K)``
+rational and exactly reversible with respect to ``N(K^-1 f, kT K^-1)``: every move is accepted
+(``alpha = 1`` to round-off) and the chain is the ``implicit`` chain with ``stationary: exact``.
+``theta = 1/2`` (default) damps the stiffest modes least (amplification ``-> -1`` for
+``lambda dt >> 1``) but needs no state-dependent noise; ``theta = 1`` decorrelates them in one
+step (amplification ``1/(1 + lambda dt)``) at the price of a Cholesky factor of ``N(s)`` per
+proposal, and needs ``N(s)`` positive definite (a move to a state where it is not is rejected).
+
+Dynamics: the accepted chain is a discretisation of the overdamped Langevin dynamics whose
+time-step error is that of the proposal (weak order 1, order 2 for linear models at
+``theta = 1/2``), so time correlations are approximate while every static average is exact.
+The acceptance rate falls as ``dt`` grows past the scale where the tangent changes over one
+step; ``femld validate`` and ``--dt auto`` pick ``dt`` for an acceptance near
+:data:`TARGET_ACCEPTANCE` from a short pilot (:func:`pilot_dt`), before any sampling starts.
+
+Cost per step: one fast-DOF equilibrium, one residual, one energy and one tangent at the
+proposal, one factorisation of ``A`` there (dense LU batched over members up to
+:attr:`Metropolis.DENSE_MAX` slow DOFs, sparse LU of the bordered system above it), and the
+quantities of the current state are kept from the step that accepted it.  Linear models
+factorise ``A`` once.  The proposal noise is the consistent noise ``2 kT C`` whatever
+``bath.noise`` says: the target does not depend on the noise model.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import ClassVar
+
+import numpy as np
+import scipy.linalg as sla
+import scipy.sparse as sp
+import scipy.sparse.linalg as spla
+
+from .. import registry
+from ..model import ModelError
+from ..noise import noise_generator
+from .base import Integrator, State
+
+__all__ = ["Metropolis", "pilot_dt", "TARGET_ACCEPTANCE"]
+
+#: acceptance rate that :func:`pilot_dt` aims for
+TARGET_ACCEPTANCE = 0.6
+
+
+@dataclass
+class _Point:
+    """Everything the Metropolis ratio needs at one state of every member."""
+
+    q: np.ndarray  # (B, n) reduced state, fast DOFs at equilibrium
+    E: np.ndarray  # (B,) total energy U - f.x
+    g: np.ndarray  # (B, n_s) gradient of U_eff on the slow DOFs
+    logdetA: np.ndarray  # (B,) log|det A|
+    logdetN: np.ndarray  # (B,) log det N (zeros when N is the constant C_ss)
+    ok: np.ndarray  # (B,) bool: A invertible and N positive definite
+    fac: object  # factor of A (per member)
+    A: object  # A itself, for the reverse density
+    LN: np.ndarray | None  # (B, n_s, n_s) Cholesky factors of 2 kT N, when state dependent
+    da: np.ndarray | None  # (B, n_s, n_f) linearised fast response -K_ff^-1 K_fs (warm start)
+
+    def take(self, other: _Point, acc: np.ndarray) -> _Point:
+        """This point with the members ``acc`` replaced by those of ``other``."""
+
+        def mix(a, b):
+            if a is None:
+                return None
+            if isinstance(a, list):
+                return [bb if m else aa for aa, bb, m in zip(a, b, acc, strict=True)]
+            out = a.copy()
+            out[acc] = b[acc]
+            return out
+
+        return _Point(
+            q=mix(self.q, other.q),
+            E=mix(self.E, other.E),
+            g=mix(self.g, other.g),
+            logdetA=mix(self.logdetA, other.logdetA),
+            logdetN=mix(self.logdetN, other.logdetN),
+            ok=mix(self.ok, other.ok),
+            fac=self.fac if self.fac is other.fac else mix(self.fac, other.fac),
+            A=self.A if self.A is other.A else mix(self.A, other.A),
+            LN=mix(self.LN, other.LN),
+            da=mix(self.da, other.da),
+        )
+
+
+@registry.integrators.register("metropolis")
+class Metropolis(Integrator):
+    """Metropolis-adjusted linearly implicit step (see module docstring).
+
+    Parameters
+    ----------
+    model : Model
+        Compiled model; needs a bath.
+    dt : float
+        Proposal time step [time].
+    theta : float
+        Implicitness of the proposal, ``1/2 <= theta <= 1`` (default ``1/2``).
+    """
+
+    name: ClassVar[str] = "metropolis"
+    option_names: ClassVar[tuple[str, ...]] = ("theta",)
+    #: the chain samples the model's Boltzmann distribution exactly (zero-variance estimators
+    #: and equilibrium claims rely on it)
+    exact_equilibrium: ClassVar[bool] = True
+    DENSE_MAX: ClassVar[int] = 400
+    #: slow DOFs up to which ``A`` is factorised by one batched call for all members (small
+    #: models, large ensembles); above, member by member (LU of ``A`` and its determinant at once)
+    BATCH_MAX: ClassVar[int] = 64
+
+    def __init__(self, model, dt: float, theta: float = 0.5):
+        if model.bath is None:
+            raise ModelError(
+                "integrator metropolis samples the Boltzmann distribution exp(-U/kT) and needs "
+                "model.bath (a temperature); at zero temperature use integrator implicit "
+                "(relaxation dynamics) or `femld solve` (static equilibrium)"
+            )
+        super().__init__(model, dt, theta=theta)
+        if not (isinstance(theta, int | float) and 0.5 <= float(theta) <= 1.0):
+            raise ModelError(
+                f"integrator.theta = {theta!r}; the metropolis proposal needs 0.5 <= theta <= 1 "
+                "(0.5: trapezoidal, constant noise; 1: backward Euler, stiff modes decorrelate "
+                "in one step)"
+            )
+        self.theta = float(theta)
+        self.kT = float(model.bath.kT)
+        self.noisy = True
+        n = model.n_red
+        self.nonlinear = not model.linear
+        fast = model.fast_axial if self.nonlinear else np.zeros(0, np.int64)
+        slow = np.setdiff1d(np.arange(n), fast)
+        self.fast, self.slow = fast, slow
+        ns = len(slow)
+        self.dense = ns <= self.DENSE_MAX
+        self.state_noise = self.theta > 0.5
+        if self.state_noise and not self.dense:
+            raise ModelError(
+                f"integrator.theta = {theta} needs a state-dependent noise factor, which the "
+                f"metropolis integrator forms densely (up to {self.DENSE_MAX} slow DOFs; this "
+                f"model has {ns}); use theta: 0.5"
+            )
+        Css = model.C.tocsc()[slow][:, slow]
+        if self.dense:
+            self._Css = Css.toarray()
+            self._Cfac = sla.cho_factor(self._Css)
+            self._SC = np.linalg.cholesky(2.0 * self.kT * self._Css)  # square noise factor
+        else:
+            self._Css = Css.tocsc()
+            self._Cfac = spla.splu(self._Css)
+            self._SC = noise_generator(model, "consistent").tocsr()[slow]
+        self.n_random = self._SC.shape[1]
+        from ..assembly import FastEquilibrium, ForceEvaluator, TangentAssembler
+
+        self._fe = ForceEvaluator(model)
+        self._ta = TangentAssembler(model)
+        self._newton = None
+        self._Kff_inv = self._Kff_lu = None
+        self._constant = None  # the (A, fac, logdet) of a linear model, factorised once
+        if len(fast):
+            if not getattr(model.elements, "quadratic_strain", True):
+                # co-rotational frame: U is not quadratic in the fast DOFs; Newton on them
+                self._newton = FastEquilibrium(model, fast)
+            else:
+                # fixed frame: U is quadratic in the fast DOFs with a constant Hessian
+                K0 = self._ta.sparse(np.zeros((1, n)))[0].tocsc()[fast][:, fast]
+                if self.dense:
+                    self._Kff_inv = np.linalg.inv(K0.toarray())
+                else:
+                    self._Kff_lu = spla.splu(K0.tocsc())
+                EA = model.elements.EA
+                self._tol = 1e-12 * (float(np.max(EA)) if EA is not None else 1.0)
+
+    # -- description -------------------------------------------------------------------------------
+    def stability_limit(self) -> None:
+        return None
+
+    def describe(self) -> list[str]:
+        lines = super().describe()
+        lines[-1] = (
+            "stability limit: none; exact Boltzmann equilibrium at any dt (Metropolis-Hastings "
+            f"on a theta = {self.theta:g} implicit proposal)"
+        )
+        return lines
+
+    @classmethod
+    def recommended_dt(cls, model, accuracy: float = 0.01, theta: float = 0.5, scales=None):
+        """``dt`` for an acceptance near :data:`TARGET_ACCEPTANCE` (a short pilot)."""
+        dt, acc = pilot_dt(model, theta=theta, scales=scales)
+        return dt, f"pilot acceptance {acc:.2f} (target {TARGET_ACCEPTANCE:.2f}; exact at any dt)"
+
+    # -- one point ---------------------------------------------------------------------------------
+    def _equilibrate(self, q: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """States with the fast DOFs at equilibrium, their residuals, and which members made it.
+
+        Members already at equilibrium come back bit for bit (so a run continued from a state
+        repeats the uninterrupted run).  A proposal whose fast equilibrium cannot be found
+        (far off, co-rotational Newton fails) is marked and will be rejected.
+        """
+        good = np.all(np.isfinite(q), axis=1)
+        if self._newton is not None:
+            from ..static import ConvergenceError
+
+            try:
+                q, r = self._newton.solve(q)
+            except ConvergenceError:
+                q, r = q.copy(), np.empty_like(q)
+                for b in range(len(q)):
+                    try:
+                        q[b : b + 1], r[b : b + 1] = self._newton.solve(q[b : b + 1])
+                    except ConvergenceError:
+                        good[b] = False
+                        r[b] = np.nan
+            return q, r, good & np.all(np.isfinite(r), axis=1)
+        r = self._fe.residual(q)
+        if not len(self.fast):
+            return q, r, good
+        F = self.fast
+        todo = np.abs(r[:, F]).max(axis=1) > self._tol
+        if todo.any():
+            q = q.copy()
+            rF = r[todo][:, F]
+            if self._Kff_inv is not None:
+                q[np.ix_(todo, F)] += rF @ self._Kff_inv
+            else:
+                q[np.ix_(todo, F)] += self._Kff_lu.solve(np.ascontiguousarray(rF.T)).T
+            r = self._fe.residual(q)
+        return q, r, good
+
+    def _schur(self, q: np.ndarray):
+        """Dense ``H`` (B, n_s, n_s) and the fast response ``-K_ff^-1 K_fs`` at ``q``."""
+        S, F = self.slow, self.fast
+        Kt = self._ta.dense(q)
+        Kss = Kt[:, S][:, :, S]
+        if not len(F):
+            return Kss, None
+        Ksf = Kt[:, S][:, :, F]
+        Kfs = Kt[:, F][:, :, S]
+        if self._Kff_inv is not None:
+            X = self._Kff_inv @ Kfs
+        else:
+            X = np.linalg.solve(Kt[:, F][:, :, F], Kfs)
+        return Kss - Ksf @ X, -np.swapaxes(X, 1, 2)
+
+    def _factor_dense(self, A: np.ndarray):
+        B = A.shape[0]
+        if A.shape[1] <= self.BATCH_MAX:
+            sign, logdet = np.linalg.slogdet(A)
+            ok = (sign != 0) & np.isfinite(logdet)
+            fac = np.zeros_like(A)
+            for b in np.flatnonzero(ok) if not ok.all() else [slice(None)]:
+                try:
+                    fac[b] = np.linalg.inv(A[b])
+                except np.linalg.LinAlgError:  # pragma: no cover - slogdet said invertible
+                    ok[b] = False
+            return fac, logdet, ok
+        fac, logdet, ok = [], np.zeros(B), np.ones(B, bool)
+        for b in range(B):
+            lu, piv = sla.lu_factor(A[b], check_finite=False)
+            d = np.abs(np.diag(lu))
+            ok[b] = bool(np.all(d > 0) and np.all(np.isfinite(d)))
+            logdet[b] = np.sum(np.log(d)) if ok[b] else -np.inf
+            fac.append((lu, piv))
+        return fac, logdet, ok
+
+    def _solve_dense(self, fac, rhs: np.ndarray) -> np.ndarray:
+        if isinstance(fac, np.ndarray):
+            return np.einsum("bij,bj->bi", fac, rhs)
+        return np.stack(
+            [sla.lu_solve(f, r, check_finite=False) for f, r in zip(fac, rhs, strict=True)]
+        )
+
+    def _point(self, q: np.ndarray) -> _Point:
+        """Equilibrate, then evaluate energy, gradient and the proposal operators at ``q``."""
+        from ..assembly import total_energy
+
+        q, r, good = self._equilibrate(np.array(q, float, ndmin=2))
+        B = q.shape[0]
+        E = total_energy(self.model, q)
+        g = -r[:, self.slow]
+        if not self.nonlinear:
+            # H = K: the operators are the same for every state, factorised once
+            if self._constant is None:
+                K = self.model.K.toarray()[None] if self.dense else q[:1]
+                self._constant = self._operators(K)
+            A, fac, logdetA, ok, LN, logdetN, _ = self._constant
+            rep = lambda a: None if a is None else np.repeat(a, B, axis=0)  # noqa: E731
+            return _Point(
+                q, E, g, rep(logdetA), rep(logdetN), rep(ok) & good, fac, A, rep(LN), None
+            )
+        H = self._schur(q) if self.dense else q
+        A, fac, logdetA, ok, LN, logdetN, da = self._operators(H)
+        return _Point(q, E, g, logdetA, logdetN, ok & good, fac, A, LN, da)
+
+    def _operators(self, H):
+        """``A``, its factor and log-determinant, and the noise factor, from the Schur tangent
+        ``H`` (dense: ``(H, da)`` or an array (B, n_s, n_s)) or from states ``q`` (sparse)."""
+        th, dt = self.theta, self.dt
+        if not self.dense:
+            A, fac, logdetA, ok = self._factor_sparse(H)
+            return A, fac, logdetA, ok, None, np.zeros(len(logdetA)), None
+        da = None
+        if isinstance(H, tuple):
+            H, da = H
+        A = self._Css + th * dt * H
+        fac, logdetA, ok = self._factor_dense(A)
+        LN, logdetN = None, np.zeros(len(A))
+        if self.state_noise:
+            Nm = 2.0 * self.kT * (self._Css + (th - 0.5) * dt * H)
+            LN = np.zeros_like(Nm)
+            for b in range(len(Nm)):
+                try:
+                    LN[b] = np.linalg.cholesky(Nm[b])
+                    logdetN[b] = 2.0 * np.sum(np.log(np.diag(LN[b])))
+                except np.linalg.LinAlgError:  # N not positive definite: no proposal here
+                    ok[b] = False
+                    logdetN[b] = np.nan
+        return A, fac, logdetA, ok, LN, logdetN, da
+
+    def _factor_sparse(self, q: np.ndarray):
+        """Sparse LU of the bordered matrix ``[[C_ss + th dt K_ss, th dt K_sf], [K_fs, K_ff]]``
+        per member; ``det A = det(bordered) / det K_ff`` (``K_ff`` constant in the fixed frame,
+        so its determinant cancels there)."""
+        th, dt = self.theta, self.dt
+        n, S, F = self.model.n_red, self.slow, self.fast
+        w = np.ones(n)
+        w[S] = th * dt
+        Cw = sp.lil_matrix((n, n))
+        Cw[np.ix_(S, S)] = self._Css.toarray() if sp.issparse(self._Css) else self._Css
+        Cw = Cw.tocsc()
+        Ws = sp.diags(w)
+        mats = self._ta.sparse(q) if self.nonlinear else [self.model.K.tocsc()]
+        facs, As, logdet, ok = [], [], np.zeros(len(mats)), np.ones(len(mats), bool)
+        for b, Kt in enumerate(mats):
+            Afull = (Cw + Ws @ Kt).tocsc()
+            try:
+                lu = spla.splu(Afull)
+            except RuntimeError:  # exactly singular
+                facs.append(None)
+                As.append(None)
+                ok[b] = False
+                logdet[b] = -np.inf
+                continue
+            ld = np.sum(np.log(np.abs(lu.U.diagonal())))
+            Kff_lu = None
+            if len(F) and self._newton is not None:
+                Kff_lu = spla.splu(Kt.tocsc()[F][:, F].tocsc())
+                ld -= np.sum(np.log(np.abs(Kff_lu.U.diagonal())))
+            elif len(F):
+                Kff_lu = self._Kff_lu
+            facs.append(lu)
+            As.append((Kt.tocsr(), Kff_lu))
+            logdet[b] = ld
+        return As, facs, logdet, ok
+
+    # -- the proposal operators --------------------------------------------------------------------
+    def _solve(self, p: _Point, rhs: np.ndarray) -> tuple[np.ndarray, np.ndarray | None]:
+        """``A(p)^-1 rhs`` for every member, and the linearised fast response."""
+        if self.dense:
+            if not self.nonlinear:
+                fac = p.fac
+                if isinstance(fac, np.ndarray):
+                    d = rhs @ fac[0].T
+                else:
+                    d = sla.lu_solve(fac[0], rhs.T, check_finite=False).T
+                return d, None
+            d = self._solve_dense(p.fac, rhs)
+            da = None if p.da is None else np.einsum("bsf,bs->bf", p.da, d)
+            return d, da
+        n, S, F = self.model.n_red, self.slow, self.fast
+        out = np.zeros((rhs.shape[0], len(S)))
+        da = np.zeros((rhs.shape[0], len(F))) if len(F) else None
+        for b in range(rhs.shape[0]):
+            lu = p.fac[b] if self.nonlinear else p.fac[0]
+            full = np.zeros(n)
+            full[S] = rhs[b]
+            x = lu.solve(full)
+            out[b] = x[S]
+            if da is not None:
+                da[b] = x[F]
+        return out, da
+
+    def _apply(self, p: _Point, v: np.ndarray) -> np.ndarray:
+        """``A(p) v`` for every member (v: (B, n_s))."""
+        th, dt = self.theta, self.dt
+        if self.dense:
+            if not self.nonlinear:
+                return v @ p.A[0].T
+            return np.einsum("bij,bj->bi", p.A, v)
+        S, F = self.slow, self.fast
+        out = np.empty_like(v)
+        for b in range(v.shape[0]):
+            Kt, Kff_lu = p.A[b] if self.nonlinear else (self.model.K.tocsr(), None)
+            Kt_s = Kt[S]
+            full = np.zeros(self.model.n_red)
+            full[S] = v[b]
+            if len(F):
+                Kfs_v = Kt[F] @ full
+                full[F] = -Kff_lu.solve(Kfs_v)
+            out[b] = self._Css @ v[b] + th * dt * (Kt_s @ full)
+        return out
+
+    def _noise_quadratic(self, p: _Point, w: np.ndarray) -> np.ndarray:
+        """``w^T N^-1 w / (2 kT)`` per member."""
+        if p.LN is not None:
+            y = np.stack(
+                [sla.solve_triangular(L, wb, lower=True) for L, wb in zip(p.LN, w, strict=True)]
+            )
+            return np.einsum("bi,bi->b", y, y)
+        if self.dense:
+            y = sla.cho_solve(self._Cfac, w.T).T
+        else:
+            y = self._Cfac.solve(np.ascontiguousarray(w.T)).T
+        return np.einsum("bi,bi->b", w, y) / (2.0 * self.kT)
+
+    def _noise(self, p: _Point, z: np.ndarray) -> np.ndarray:
+        """``xi = sqrt(2 kT N) z`` per member (B, n_s)."""
+        if p.LN is not None:
+            return np.einsum("bij,bj->bi", p.LN, z)
+        if self.dense:
+            return z @ self._SC.T
+        return (self._SC @ z.T).T
+
+    # -- stepping ----------------------------------------------------------------------------------
+    def step(self, state: State) -> State:
+        return self.advance(state, 1)
+
+    def advance(self, state: State, n: int) -> State:
+        rng = state.rng
+        cur = self._point(state.q)
+        if not np.all(cur.ok):
+            b = int(np.flatnonzero(~cur.ok)[0])
+            raise ModelError(
+                f"metropolis: the proposal is undefined at the current state of member {b} "
+                "(C + theta dt H singular, or its noise matrix not positive definite); use "
+                "theta: 0.5 or a smaller dt"
+            )
+        accepted = (
+            np.zeros(state.q.shape[0], np.int64) if state.accepted is None else state.accepted
+        ).copy()
+        dt, kT, S = self.dt, self.kT, self.slow
+        sq = np.sqrt(dt)
+        B = state.q.shape[0]
+        for _ in range(n):
+            z = rng.standard_normal((B, self.n_random))
+            u = rng.random(B)
+            xi = sq * self._noise(cur, z)
+            ds, da = self._solve(cur, xi - dt * cur.g)
+            qp = cur.q.copy()
+            qp[:, S] += ds
+            if da is not None:
+                qp[:, self.fast] += da  # linearised fast response: the Newton start
+            with np.errstate(all="ignore"):
+                new = self._point(qp)
+                fwd = -0.5 * self._noise_quadratic(cur, xi) / dt + cur.logdetA - 0.5 * cur.logdetN
+                wr = dt * new.g - self._apply(new, ds)
+                rev = -0.5 * self._noise_quadratic(new, wr) / dt + new.logdetA - 0.5 * new.logdetN
+                log_alpha = -(new.E - cur.E) / kT + rev - fwd
+                acc = new.ok & np.isfinite(log_alpha) & (np.log(u) < log_alpha)
+            if acc.any():
+                cur = cur.take(new, acc)
+                accepted += acc
+        return State(
+            q=cur.q, t=(state.step + n) * self.dt, step=state.step + n, rng=rng, accepted=accepted
+        )
+
+
+def pilot_dt(
+    model,
+    theta: float = 0.5,
+    target: float = TARGET_ACCEPTANCE,
+    ensemble: int = 8,
+    steps: int = 20,
+    seed: int = 12345,
+    scales=None,
+) -> tuple[float, float]:
+    """Largest ``dt`` (factor-2 grid from the slowest relaxation time) whose pilot acceptance
+    reaches ``target``; returns ``(dt, acceptance)``.
+
+    Each candidate runs ``ensemble`` chains for ``steps`` steps from an equilibrium start
+    (:func:`femld.start.equilibrium_start`).  The pilot runs before, and apart from, the
+    sampling run: the run itself uses one fixed ``dt``, so its chain stays exact.
+    """
+    from ..start import equilibrium_start
+    from ..timestep import time_scales
+
+    ts = scales or time_scales(model)
+    rng = np.random.Generator(np.random.PCG64(np.random.SeedSequence(seed)))
+    q0 = equilibrium_start(model, ensemble, rng)
+    dt = 4.0 * ts.tau_1
+    best = None
+    for _ in range(60):
+        integ = Metropolis(model, dt, theta=theta)
+        st = integ.advance(State(q=q0.copy(), t=0.0, step=0, rng=rng), steps)
+        acc = float(st.accepted.mean() / steps)
+        if acc >= target:
+            best = (dt, acc)
+            break
+        dt *= 0.5
+    if best is None:
+        raise ModelError(
+            f"metropolis pilot: no dt down to {dt:.3g} reached acceptance {target}; the model "
+            "may be unstable at its athermal equilibrium"
+        )
+    return best

@@ -1,0 +1,102 @@
+r"""Starting states of thermal runs: the reference configuration or an equilibrium draw.
+
+``run.start: equilibrium`` (the default of runs with a bath) draws every ensemble member from
+the equilibrium of the model, so that a run samples equilibrium from its first step and the
+burn-in only has to cover what the draw leaves out:
+
+* linear models: exactly, ``q ~ N(q_bar, kT K^-1)`` with ``q_bar = K^-1 f``;
+* extensible models: the Laplace approximation at the athermal equilibrium ``q_0`` (a stable
+  minimum: :func:`femld.static.solve_static` from :meth:`Model.initial_q`, a saddle left along
+  its softest mode by :func:`femld.static.stable_minimum`): the slow DOFs ``s ~ N(s_0, kT
+  H^-1)``, ``H = K_ss - K_sf K_ff^-1 K_fs`` the Hessian of ``U_eff`` there, and the drag-free
+  DOFs (``xi_axial = 0``) put at their equilibrium for each draw.  The error is the
+  anharmonic part of the distribution, of relative order ``kT / (barrier energy)``.
+
+``run.start: reference`` starts from :meth:`Model.initial_q` (the reference configuration, or
+the affinely sheared network of a ``model.shear: {start: affine}`` scene).  Without a bath
+``equilibrium`` is the athermal equilibrium ``q_0`` itself.
+
+The draw uses its own random stream, spawned from the run's seed, so the stream of the run's
+steps is the same whichever start is chosen.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from .model import ModelError
+
+__all__ = ["athermal_equilibrium", "equilibrium_start", "initial_states", "DENSE_MAX_DOFS"]
+
+#: largest model whose equilibrium covariance is factorised densely for the draw
+DENSE_MAX_DOFS = 6000
+
+
+def athermal_equilibrium(model) -> np.ndarray:
+    """Stable zero-temperature equilibrium ``q_0`` (n_red,) of the model."""
+    from .static import solve_static, stable_minimum
+
+    q = solve_static(model).q
+    return np.asarray(stable_minimum(model, q), float)
+
+
+def _factor(H: np.ndarray, what: str) -> np.ndarray:
+    """Upper Cholesky factor ``R`` of ``H = R^T R``, or a message saying what is unstable."""
+    try:
+        return np.linalg.cholesky(0.5 * (H + H.T)).T
+    except np.linalg.LinAlgError:
+        raise ModelError(
+            f"run.start: equilibrium needs a stable athermal equilibrium, but the {what} there "
+            "is not positive definite (a free rigid-body mode or an unstable load); fix the "
+            "supports or use run.start: reference"
+        ) from None
+
+
+def equilibrium_start(model, ensemble: int, rng: np.random.Generator, q0=None) -> np.ndarray:
+    """``ensemble`` states (B, n_red) drawn from the (Laplace) equilibrium; see module doc."""
+    from .assembly import tangent_stiffness
+
+    n = model.n_red
+    q0 = athermal_equilibrium(model) if q0 is None else np.asarray(q0, float)
+    if model.bath is None:
+        return np.broadcast_to(q0, (ensemble, n)).copy()
+    if n > DENSE_MAX_DOFS:
+        raise ModelError(
+            f"run.start: equilibrium factorises the {n}-DOF equilibrium covariance densely, "
+            f"which is done up to {DENSE_MAX_DOFS} DOFs; use run.start: reference with a "
+            "burn-in for this model"
+        )
+    kT = float(model.bath.kT)
+    z = rng.standard_normal((ensemble, n))
+    if model.linear:
+        R = _factor(model.K.toarray(), "stiffness K")
+        dq = np.linalg.solve(R, np.sqrt(kT) * z.T).T
+        return q0 + dq
+    K = tangent_stiffness(model, q0).toarray()
+    F = model.fast_axial
+    S = np.setdiff1d(np.arange(n), F)
+    q = np.broadcast_to(q0, (ensemble, n)).copy()
+    if len(F):
+        X = np.linalg.solve(K[np.ix_(F, F)], K[np.ix_(F, S)])  # fast response -X ds
+        H = K[np.ix_(S, S)] - K[np.ix_(S, F)] @ X
+    else:
+        H = K
+    R = _factor(H, "Hessian of the effective energy")
+    ds = np.linalg.solve(R, np.sqrt(kT) * z[:, : len(S)].T).T
+    q[:, S] += ds
+    if len(F):
+        from .assembly import FastEquilibrium
+
+        q[:, F] -= ds @ X.T  # linearised fast response, then exact equilibrium
+        q = FastEquilibrium(model, F).solve(q)[0]
+    return q
+
+
+def initial_states(model, run, q0=None) -> np.ndarray | None:
+    """States (B, n_red) that ``run.start`` asks for, or None for :meth:`Model.initial_q`."""
+    start = getattr(run, "start", None) or ("equilibrium" if model.bath is not None else None)
+    if start != "equilibrium":
+        return None
+    seq = np.random.SeedSequence(run.seed).spawn(1)[0]
+    rng = np.random.Generator(np.random.PCG64(seq))
+    return equilibrium_start(model, run.ensemble, rng, q0)
