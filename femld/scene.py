@@ -428,6 +428,13 @@ class RunSpec(_Frozen):
         Number of independent trajectories run side by side (the leading state axis).
     seed : int
         Seed of the random stream (``numpy.random.SeedSequence``).
+    start : {"equilibrium", "reference"}, optional
+        Starting state.  ``equilibrium`` (the default of runs with a bath) draws each member
+        from the model's equilibrium: exactly ``N(K^-1 f, kT K^-1)`` on linear models, the
+        Laplace approximation at the athermal equilibrium on extensible ones
+        (:mod:`femld.start`).  ``reference`` starts from the reference configuration, or from
+        the affinely sheared network of a ``model.shear`` scene with ``start: affine`` (the
+        default without a bath).
     """
 
     t_end: PositiveFloat
@@ -435,6 +442,7 @@ class RunSpec(_Frozen):
     sample_every: PositiveInt = 1
     ensemble: PositiveInt = 1
     seed: Annotated[int, Field(ge=0)] = 0
+    start: Literal["equilibrium", "reference"] | None = None
 
     @model_validator(mode="after")
     def _burn_in_before_end(self) -> RunSpec:
