@@ -2,8 +2,10 @@
 
 Samples are drawn directly from known distributions with seeded generators: exact Gaussian
 samples ``N(q_bar, kT K^-1)`` of a linear model, and the Laplace approximation
-``N(q0, kT K_t(q0)^-1)`` of a thermal network (fast DOFs re-equilibrated).  Bias tolerances are
-three standard errors of the sample mean (``std / sqrt(N)`` of independent draws).
+``N(q0, kT K_t(q0)^-1)`` of a thermal network (fast DOFs re-equilibrated); where the
+``metropolis`` integrator is registered, also a short exact-sampling run.  Bias tolerances are
+three standard errors of the mean (``std / sqrt(N)`` of independent draws, or the spread of the
+ensemble members' time averages).
 """
 
 from __future__ import annotations
@@ -196,6 +198,33 @@ def test_network_shear_force_variance_cut_on_laplace_samples():
     assert evaluate(model, bound, x0)["shear_force:zv"][0] == pytest.approx(
         bound[1].control.at_equilibrium, rel=1e-12
     )
+
+
+@pytest.mark.skipif(
+    "metropolis" not in registry.integrators.names(), reason="no metropolis integrator"
+)
+def test_network_shear_force_under_exact_sampling():
+    """A short Metropolis run (exact sampling of exp(-U_eff/kT)): the zv and plain means agree
+    within 3 combined SE and the zv variance is at least 100x smaller."""
+    scene = Scene(
+        model=frame(kT=1e-2),
+        integrator=femld.IntegratorSpec(type="metropolis", dt=1e-2),
+        run=femld.RunSpec(t_end=2.0, burn_in=0.4, ensemble=32, seed=4, sample_every=2),
+        observe=both("shear_force"),
+    )
+    model = scene.compile()
+    res = femld.run_scene(scene, model=model)
+    obs = res.summary["observables"]
+    p, z = obs["shear_force"], obs["shear_force:zv"]
+    se = np.hypot(p["sem"], z["sem"])
+    assert abs(p["mean"] - z["mean"]) < 3 * se, (
+        f"plain {p['mean']:.5g} +/- {p['sem']:.2g} and zv {z['mean']:.5g} +/- {z['sem']:.2g} "
+        f"(1 SE, ensemble spread) differ by {abs(p['mean'] - z['mean']) / se:.2f} SE (limit 3)"
+    )
+    cut = res.samples["shear_force"].var() / res.samples["shear_force:zv"].var()
+    assert cut >= 100, f"variance cut {cut:.3g}x under exact sampling (need 100x)"
+    integ = femld.api.build_integrator(model, scene.integrator)
+    assert zero_variance_valid(model, integ) is None
 
 
 # -- gradients ------------------------------------------------------------------------------------
