@@ -85,7 +85,9 @@ class ForceEvaluator:
         self.dense = nk * max(model.n_red, nk) <= self.DENSE_MAX
         self.G = G.toarray() if self.dense else G
         self.GT = self.G.T.copy() if self.dense else G.T.tocsr()
-        self.f = model.f
+        # the external load alone: the prescribed displacements x0 enter through the element
+        # DOFs (``c`` below); ``model.f`` of a linear model already holds ``-P^T K x0``
+        self.f = np.asarray(model.P.T @ model.f_full)
         self.quadratic = getattr(el, "quadratic_strain", True) and (
             el.EA is None or getattr(el, "membrane", None) == "averaged"
         )

@@ -10,7 +10,10 @@ burn-in only has to cover what the draw leaves out:
   its softest mode by :func:`femld.static.stable_minimum`): the slow DOFs ``s ~ N(s_0, kT
   H^-1)``, ``H = K_ss - K_sf K_ff^-1 K_fs`` the Hessian of ``U_eff`` there, and the drag-free
   DOFs (``xi_axial = 0``) put at their equilibrium for each draw.  The error is the
-  anharmonic part of the distribution, of relative order ``kT / (barrier energy)``.
+  anharmonic part of the distribution, of relative order ``kT / (barrier energy)``.  Modes of
+  ``H`` without a meaningful Gaussian (zero or negative curvature, e.g. the rotation of a
+  buckled filament about its axis in 3D, or a thermal amplitude above a tenth of the model's
+  size) are not drawn: the members start at ``q_0`` along them.
 
 ``run.start: reference`` starts from :meth:`Model.initial_q` (the reference configuration, or
 the affinely sheared network of a ``model.shear: {start: affine}`` scene).  Without a bath
@@ -81,8 +84,17 @@ def equilibrium_start(model, ensemble: int, rng: np.random.Generator, q0=None) -
         H = K[np.ix_(S, S)] - K[np.ix_(S, F)] @ X
     else:
         H = K
-    R = _factor(H, "Hessian of the effective energy")
-    ds = np.linalg.solve(R, np.sqrt(kT) * z[:, : len(S)].T).T
+    # eigenmodes of H; a mode is drawn only where the Laplace approximation can hold: positive
+    # curvature and a thermal amplitude sqrt(kT / lambda) below a tenth of the model's size.
+    # Zero modes of a symmetry (a buckled filament in 3D turning about its axis), numerically
+    # zero or negative curvatures are left at q_0 for the sampler to explore.
+    lam, V = np.linalg.eigh(0.5 * (H + H.T))
+    size = float(np.ptp(model.X, axis=0).max()) if len(model.X) > 1 else 1.0
+    keep = (lam > 1e-12 * np.abs(lam).max()) & (
+        kT / np.where(lam > 0, lam, 1.0) < (0.1 * size) ** 2
+    )
+    amp = np.sqrt(kT / lam[keep])
+    ds = (z[:, : len(S)][:, keep] * amp) @ V[:, keep].T
     q[:, S] += ds
     if len(F):
         from .assembly import FastEquilibrium

@@ -215,9 +215,10 @@ def test_changing_the_stored_scene_makes_resimulation_fail(tmp_path, capsys):
     assert load(bad).scene.model.filaments[0].material.EI == 100.5
     assert femld_cli(["replay", str(bad), "--resimulate", "--quiet"]) == 1
     err = capsys.readouterr().err
-    assert "differs from the recording at step 10" in err and "Traceback" not in err
+    # the run starts from an equilibrium draw, which depends on EI: the states differ at once
+    assert "differs from the recording at step 0" in err and "Traceback" not in err
     mismatch, _ = resimulate(load(bad))
-    assert mismatch.step == 10
+    assert mismatch.step == 0
 
 
 def test_sigterm_leaves_a_readable_recording(tmp_path):
@@ -448,8 +449,19 @@ def test_resume_is_bitwise_identical(reference, ck_every, crash):
         {"integrator": "implicit"},
         {"EA": 1e4, "xi_axial": 0.5, "integrator": "finite-axial-drag"},
         {"EA": 1e4, "points": ((0.0, 0.0, 0.0), (1.0, 0.0, 0.0))},
+        {"integrator": "metropolis"},
+        {"EA": 1e4, "integrator": "metropolis"},
+        {"EA": 1e4, "integrator": "metropolis", "points": ((0.0, 0.0, 0.0), (1.0, 0.0, 0.0))},
     ],
-    ids=["2d-EA", "implicit", "finite-axial-drag", "3d-EA"],
+    ids=[
+        "2d-EA",
+        "implicit",
+        "finite-axial-drag",
+        "3d-EA",
+        "metropolis",
+        "metropolis-EA",
+        "metropolis-3d-EA",
+    ],
 )
 def test_resume_other_paths_is_bitwise_identical(tmp_path, kw):
     d = scene_dict(t_end=1.5e-6, ensemble=2, sample_every=5, **kw)
@@ -461,6 +473,9 @@ def test_resume_other_paths_is_bitwise_identical(tmp_path, kw):
     r = resume(ck)
     assert r.result.state.q.tobytes() == ref.state.q.tobytes()
     assert strip(r.summary) == strip(ref.summary)
+    if kw.get("integrator") == "metropolis":  # the accept/reject count is part of the state
+        assert r.result.state.accepted.tobytes() == ref.state.accepted.tobytes()
+        assert r.summary["acceptance"] == ref.summary["acceptance"]
 
 
 def test_checkpoint_cli_run_and_resume(tmp_path):

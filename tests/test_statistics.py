@@ -97,6 +97,7 @@ def test_equilibrium_reached_from_straight_start_follows_exact_transient():
     d = filament_scene(
         n=4, noise="consistent", dt=dt, t_end=3 * TAU1, ensemble=1024, sample_every=100, seed=9
     )
+    d["run"]["start"] = "reference"  # the straight start, not the default equilibrium draw
     model, res, _ = run(d)
     K, C = model.K.toarray(), model.C.toarray()
     A = -np.linalg.solve(C, K)

@@ -75,12 +75,7 @@ class Integrator(ABC):
     option_names: ClassVar[tuple[str, ...]] = ()
 
     def __init__(self, model, dt: float, **options: Any):
-        unknown = set(options) - set(self.option_names)
-        if unknown:
-            raise ModelError(
-                f"integrator: option(s) {sorted(unknown)} not understood by {self.name!r}; "
-                f"it accepts {list(self.option_names) or 'no options'}"
-            )
+        self.check_options(options)
         if not (dt > 0 and np.isfinite(dt)):
             raise ModelError(f"integrator.dt = {dt}; give a positive finite time step")
         self.model = model
@@ -88,7 +83,18 @@ class Integrator(ABC):
         self.options = options
 
     @classmethod
+    def check_options(cls, options) -> None:
+        """Refuse option names the integrator does not take (before any set-up work)."""
+        unknown = set(options) - set(cls.option_names)
+        if unknown:
+            raise ModelError(
+                f"integrator: option(s) {sorted(unknown)} not understood by {cls.name!r}; "
+                f"it accepts {list(cls.option_names) or 'no options'}"
+            )
+
+    @classmethod
     def from_spec(cls, model, spec) -> Integrator:
+        cls.check_options(spec.options)
         return cls(model, spec.dt, **spec.options)
 
     def stability_limit(self) -> float | None:

@@ -172,7 +172,7 @@ class Metropolis(Integrator):
         Css = model.C.tocsc()[slow][:, slow]
         if self.dense:
             self._Css = Css.toarray()
-            self._Cfac = sla.cho_factor(self._Css)
+            self._Cinv = sla.cho_solve(sla.cho_factor(self._Css), np.eye(ns))
             self._SC = np.linalg.cholesky(2.0 * self.kT * self._Css)  # square noise factor
         else:
             self._Css = Css.tocsc()
@@ -186,6 +186,8 @@ class Metropolis(Integrator):
         self._newton = None
         self._Kff_inv = self._Kff_lu = None
         self._constant = None  # the (A, fac, logdet) of a linear model, factorised once
+        #: log Metropolis-Hastings ratio of each member's last move (diagnostics)
+        self.last_log_alpha = None
         if len(fast):
             if not getattr(model.elements, "quadratic_strain", True):
                 # co-rotational frame: U is not quadratic in the fast DOFs; Newton on them
@@ -269,7 +271,9 @@ class Metropolis(Integrator):
             X = self._Kff_inv @ Kfs
         else:
             X = np.linalg.solve(Kt[:, F][:, :, F], Kfs)
-        return Kss - Ksf @ X, -np.swapaxes(X, 1, 2)
+        # contiguous: a cached copy (``_Point.take``) must have the layout of a fresh one, or
+        # the products that use it round differently and runs would depend on their splitting
+        return Kss - Ksf @ X, np.ascontiguousarray(-np.swapaxes(X, 1, 2))
 
     def _factor_dense(self, A: np.ndarray):
         B = A.shape[0]
@@ -299,14 +303,19 @@ class Metropolis(Integrator):
             [sla.lu_solve(f, r, check_finite=False) for f, r in zip(fac, rhs, strict=True)]
         )
 
-    def _point(self, q: np.ndarray) -> _Point:
-        """Equilibrate, then evaluate energy, gradient and the proposal operators at ``q``."""
+    def _point(self, q: np.ndarray, equilibrate: bool = True) -> _Point:
+        """Equilibrate (unless told the fast DOFs are there already), then evaluate energy,
+        gradient and the proposal operators at ``q``."""
         from ..assembly import total_energy
 
-        q, r, good = self._equilibrate(np.array(q, float, ndmin=2))
+        q = np.array(q, float, ndmin=2)
+        if equilibrate:
+            q, r, good = self._equilibrate(q)
+        else:
+            r, good = self._fe.residual(q), np.all(np.isfinite(q), axis=1)
         B = q.shape[0]
         E = total_energy(self.model, q)
-        g = -r[:, self.slow]
+        g = np.ascontiguousarray(-r[:, self.slow])
         if not self.nonlinear:
             # H = K: the operators are the same for every state, factorised once
             if self._constant is None:
@@ -331,19 +340,25 @@ class Metropolis(Integrator):
         da = None
         if isinstance(H, tuple):
             H, da = H
-        A = self._Css + th * dt * H
-        fac, logdetA, ok = self._factor_dense(A)
-        LN, logdetN = None, np.zeros(len(A))
+        LN, logdetN, th_b = None, np.zeros(len(H)), np.full(len(H), th)
         if self.state_noise:
+            # N = C + (theta - 1/2) dt H must be positive definite; where it is not (near a
+            # saddle of U_eff) the proposal from that state is the theta = 1/2 one: the kernel
+            # is still a fixed function of the state, which is all detailed balance asks
             Nm = 2.0 * self.kT * (self._Css + (th - 0.5) * dt * H)
-            LN = np.zeros_like(Nm)
-            for b in range(len(Nm)):
-                try:
-                    LN[b] = np.linalg.cholesky(Nm[b])
-                    logdetN[b] = 2.0 * np.sum(np.log(np.diag(LN[b])))
-                except np.linalg.LinAlgError:  # N not positive definite: no proposal here
-                    ok[b] = False
-                    logdetN[b] = np.nan
+            try:
+                LN = np.linalg.cholesky(Nm)
+            except np.linalg.LinAlgError:
+                LN = np.empty_like(Nm)
+                for b in range(len(Nm)):
+                    try:
+                        LN[b] = np.linalg.cholesky(Nm[b])
+                    except np.linalg.LinAlgError:
+                        LN[b] = self._SC
+                        th_b[b] = 0.5
+            logdetN = 2.0 * np.sum(np.log(np.diagonal(LN, axis1=1, axis2=2)), axis=1)
+        A = self._Css + (th_b * dt)[:, None, None] * H
+        fac, logdetA, ok = self._factor_dense(A)
         return A, fac, logdetA, ok, LN, logdetN, da
 
     def _factor_sparse(self, q: np.ndarray):
@@ -432,12 +447,10 @@ class Metropolis(Integrator):
     def _noise_quadratic(self, p: _Point, w: np.ndarray) -> np.ndarray:
         """``w^T N^-1 w / (2 kT)`` per member."""
         if p.LN is not None:
-            y = np.stack(
-                [sla.solve_triangular(L, wb, lower=True) for L, wb in zip(p.LN, w, strict=True)]
-            )
+            y = np.linalg.solve(p.LN, w[..., None])[..., 0]
             return np.einsum("bi,bi->b", y, y)
         if self.dense:
-            y = sla.cho_solve(self._Cfac, w.T).T
+            y = w @ self._Cinv
         else:
             y = self._Cfac.solve(np.ascontiguousarray(w.T)).T
         return np.einsum("bi,bi->b", w, y) / (2.0 * self.kT)
@@ -456,7 +469,10 @@ class Metropolis(Integrator):
 
     def advance(self, state: State, n: int) -> State:
         rng = state.rng
-        cur = self._point(state.q)
+        # a state this integrator produced (it counts acceptances) has its fast DOFs at
+        # equilibrium already: evaluating it as it is repeats, bit for bit, what the step that
+        # accepted it computed, so a run continued from it is the uninterrupted run
+        cur = self._point(state.q, equilibrate=state.accepted is None)
         if not np.all(cur.ok):
             b = int(np.flatnonzero(~cur.ok)[0])
             raise ModelError(
@@ -486,6 +502,7 @@ class Metropolis(Integrator):
                 rev = -0.5 * self._noise_quadratic(new, wr) / dt + new.logdetA - 0.5 * new.logdetN
                 log_alpha = -(new.E - cur.E) / kT + rev - fwd
                 acc = new.ok & np.isfinite(log_alpha) & (np.log(u) < log_alpha)
+            self.last_log_alpha = log_alpha  # diagnostics only (not part of the state)
             if acc.any():
                 cur = cur.take(new, acc)
                 accepted += acc

@@ -1,0 +1,291 @@
+"""``metropolis``: exact Boltzmann equilibrium at any time step.
+
+* linear models: every move is accepted (log ratio zero to round-off), the chain keeps
+  ``N(K^-1 f, kT K^-1)``: equipartition from the first step;
+* a two-DOF double well (one extensible hinged element beyond buckling, fixed frame), whose
+  averages are integrals computed by quadrature on the model's own energy: matched within 3 SE
+  at three time steps spanning 100x;
+* the pinned extensible filament of Fig. 4 against the exact discrete mode-sum theory;
+* zero temperature is refused; bad options are named.
+
+Tolerances are three standard errors of the ensemble mean (members are independent chains),
+and every test bounds its standard error so that a wide error bar cannot pass.
+"""
+
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+from scenes import filament_scene
+
+import femld
+from femld.assembly import total_energy
+from femld.integrators.base import State
+from femld.integrators.metropolis import Metropolis
+from femld.model import ModelError
+from femld.start import equilibrium_start
+from femld.theory.buckling import discrete_axial_force, hinged_beam_matrices
+from femld.timestep import time_scales
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "examples"))
+from fig4_buckling import EA, EI, EPS_C, F_C, KT, TAU1, L, buckling_scene  # noqa: E402
+
+
+def _rng(seed):
+    return np.random.Generator(np.random.PCG64(np.random.SeedSequence(seed)))
+
+
+def _model(d):
+    return femld.Scene.model_validate(d).compile()
+
+
+def _chain(model, dt, B, steps, every, seed, obs, theta=0.5):
+    """Run ``B`` chains from an equilibrium start; per-member time averages of ``obs(q)``."""
+    integ = Metropolis(model, dt, theta=theta)
+    rng = _rng(seed)
+    st = State(q=equilibrium_start(model, B, _rng(seed + 1000)), t=0.0, step=0, rng=rng)
+    vals = []
+    for _ in range(steps // every):
+        st = integ.advance(st, every)
+        vals.append(obs(st.q))
+    return np.mean(vals, axis=0), st, integ  # (n_obs, B)
+
+
+# -- linear models -------------------------------------------------------------------------------
+@pytest.mark.parametrize("theta", [0.5, 1.0])
+@pytest.mark.parametrize("path", ["dense", "sparse"])
+def test_linear_model_accepts_every_move(theta, path, monkeypatch):
+    if path == "sparse":
+        if theta != 0.5:
+            pytest.skip("the sparse path has theta = 1/2 only")
+        monkeypatch.setattr(Metropolis, "DENSE_MAX", 4)
+    d = filament_scene(
+        n=10,
+        noise="consistent",
+        loads=[{"type": "distributed", "filament": "f1", "q": [0.0, -50.0]}],
+    )
+    model = _model(d)
+    tau = time_scales(model).tau_1
+    integ = Metropolis(model, tau, theta=theta)
+    assert integ.dense == (path == "dense")
+    rng = _rng(3)
+    st = State(q=equilibrium_start(model, 32, _rng(4)), t=0.0, step=0, rng=rng)
+    for _ in range(20):
+        st = integ.advance(st, 1)
+        la = integ.last_log_alpha
+        assert np.max(np.abs(la)) < 1e-8, (
+            f"linear model: log Metropolis ratio {np.max(np.abs(la)):.3g} is not zero to "
+            "round-off (the linear proposal is exactly reversible)"
+        )
+    assert np.all(st.accepted == 20)
+
+
+@pytest.mark.parametrize("theta", [0.5, 1.0])
+def test_linear_model_equipartition_from_the_first_step(theta):
+    """<U - U_min> = n kT / 2 on the run's own start and at every later sample."""
+    d = filament_scene(n=10, noise="consistent", observe=("energy",))
+    model = _model(d)
+    K = model.K.toarray()
+    tau = time_scales(model).tau_1
+    B = 2048
+    for steps in (0, 1, 5):
+        integ = Metropolis(model, tau, theta=theta)
+        st = State(q=equilibrium_start(model, B, _rng(7 + steps)), t=0.0, step=0, rng=_rng(99))
+        st = integ.advance(st, steps) if steps else st
+        E = 0.5 * np.einsum("bi,ij,bj->b", st.q, K, st.q)
+        m, se = E.mean(), E.std(ddof=1) / np.sqrt(B)
+        exact = 0.5 * model.n_red * KT
+        assert se < 0.02 * exact, f"standard error {se:.3g} above the 2 % budget"
+        assert abs(m - exact) < 3 * se, (
+            f"theta = {theta}, after {steps} steps: <U> = {m:.4f} +/- {se:.4f}, equipartition "
+            f"{exact}: {abs(m - exact) / se:.2f} standard errors (limit 3)"
+        )
+
+
+def test_linear_stationary_covariance_is_kT_Kinv():
+    """The sample covariance of the chain's state equals kT K^-1 (checked in K's metric: the
+    matrix K^(1/2) Cov K^(1/2) / kT is the identity)."""
+    d = filament_scene(n=6, noise="consistent")
+    model = _model(d)
+    K = model.K.toarray()
+    tau = time_scales(model).tau_1
+    B = 4000
+    _, st, _ = _chain(model, tau, B, 3, 3, 11, lambda q: q.T)
+    w, V = np.linalg.eigh(K)
+    Kh = V @ np.diag(np.sqrt(w)) @ V.T
+    y = st.q @ Kh / np.sqrt(KT)
+    cov = y.T @ y / B
+    n = model.n_red
+    # entries of the sample covariance of n independent unit normals have SE <= sqrt(2 / B)
+    err = np.abs(cov - np.eye(n)).max()
+    assert err < 4.5 * np.sqrt(2.0 / B), (
+        f"max |K^(1/2) Cov K^(1/2) / kT - I| = {err:.4f}, above 4.5 standard errors "
+        f"({4.5 * np.sqrt(2 / B):.4f}) of a sample covariance of {B} members"
+    )
+
+
+# -- a nonlinear toy integrated by quadrature ----------------------------------------------------
+def _double_well():
+    """One hinged extensible element shortened past buckling: U(theta_0, theta_1) is a quartic
+    double well (minima 1.6 kT below the straight state)."""
+    return _model(
+        {
+            "model": {
+                "dimension": 2,
+                "element": "beam2d",
+                "bath": {"kT": 1.0, "xi": 1.0, "noise": "consistent"},
+                "filaments": [
+                    {
+                        "id": "f1",
+                        "points": [[0, 0], [1, 0]],
+                        "n_elements": 1,
+                        "material": {"EI": 1.0, "EA": 100.0},
+                    }
+                ],
+                "supports": [
+                    {"type": "hinge", "filament": "f1", "at": "start"},
+                    {
+                        "type": "prescribed",
+                        "filament": "f1",
+                        "at": "end",
+                        "displacement": [-0.3, 0.0],
+                    },
+                ],
+            }
+        }
+    )
+
+
+def _quadrature(model):
+    a = np.linspace(-3.5, 3.5, 701)
+    T0, T1 = np.meshgrid(a, a, indexing="ij")
+    q = np.stack([T0.ravel(), T1.ravel()], axis=1)
+    E = total_energy(model, q)
+    w = np.exp(-(E - E.min()) / KT)
+    w /= w.sum()
+    return {"theta0^2": w @ q[:, 0] ** 2, "theta0 theta1": w @ (q[:, 0] * q[:, 1]), "energy": w @ E}
+
+
+@pytest.mark.parametrize("dt", [1e-4, 1e-3, 1e-2])
+def test_double_well_matches_quadrature_at_any_dt(dt):
+    model = _double_well()
+    assert model.n_red == 2 and not model.linear
+    exact = _quadrature(model)
+
+    def obs(q):
+        return np.stack([q[:, 0] ** 2, q[:, 0] * q[:, 1], total_energy(model, q)])
+
+    B = 512
+    means, st, _ = _chain(model, dt, B, 300, 3, 21, obs, theta=1.0)
+    acc = st.accepted.mean() / st.step
+    assert acc > 0.3, f"acceptance {acc:.2f} at dt = {dt}"
+    for k, (name, ex) in enumerate(exact.items()):
+        m, se = means[k].mean(), means[k].std(ddof=1) / np.sqrt(B)
+        assert se < 0.03 * abs(ex), f"{name}: standard error {se:.3g} above 3 % of {ex:.4g}"
+        assert abs(m - ex) < 3 * se, (
+            f"dt = {dt}: <{name}> = {m:.5f} +/- {se:.5f}, quadrature {ex:.5f}: "
+            f"{abs(m - ex) / se:.2f} standard errors (limit 3)"
+        )
+
+
+@pytest.mark.parametrize("theta", [0.5, 1.0])
+@pytest.mark.parametrize("dt", [0.01, 1.0])
+def test_one_step_keeps_exact_boltzmann_samples(theta, dt):
+    """Exact samples of the double well (drawn from the quadrature grid) stay exact samples
+    after one step, however large dt: the kernel leaves the Boltzmann distribution invariant
+    (this holds whatever the mixing, which slows down at large dt near the saddle)."""
+    model = _double_well()
+    a = np.linspace(-3.5, 3.5, 1401)
+    h = a[1] - a[0]
+    T0, T1 = np.meshgrid(a, a, indexing="ij")
+    q = np.stack([T0.ravel(), T1.ravel()], axis=1)
+    E = total_energy(model, q)
+    w = np.exp(-(E - E.min()) / KT)
+    w /= w.sum()
+    rng = _rng(50)
+    B = 100_000
+    s = q[rng.choice(len(q), size=B, p=w)] + (rng.random((B, 2)) - 0.5) * h
+    integ = Metropolis(model, dt, theta=theta)
+    st = integ.advance(State(q=s.copy(), t=0.0, step=0, rng=_rng(51)), 1)
+    acc = st.accepted.mean()
+    assert acc > 0.2, f"acceptance {acc:.2f}: too few moves for the test to mean anything"
+    for name, f in (
+        ("theta0^2", lambda x: x[:, 0] ** 2),
+        ("energy", lambda x: total_energy(model, x)),
+    ):
+        d = f(st.q) - f(s)  # paired difference: the change of the mean over one step
+        se = d.std(ddof=1) / np.sqrt(B)
+        assert se < 0.005 * abs(f(s).mean())
+        assert abs(d.mean()) < 3 * se, (
+            f"theta = {theta}, dt = {dt}: one step changed <{name}> by {d.mean():.5f} +/- "
+            f"{se:.5f} ({abs(d.mean()) / se:.2f} standard errors, limit 3)"
+        )
+
+
+# -- the pinned extensible filament (Fig. 4) -----------------------------------------------------
+def _pinned_force(ratio, dim, n, seed, steps=300, B=64, theta=0.5):
+    d = buckling_scene(ratio, dim, n, "consistent", 0.1 * TAU1, 1.0, 0.0, B, seed)
+    model = _model(d)
+    from femld.observables import compile_observables, evaluate
+    from femld.scene import ObservableSpec
+
+    (F,) = compile_observables(model, [ObservableSpec(name="axial_force")])
+
+    def obs(q):
+        return evaluate(model, [F], model.full(q))["axial_force"][None]
+
+    means, st, _ = _chain(model, 0.1 * TAU1, B, steps, 5, seed, obs, theta=theta)
+    KB, GEO = hinged_beam_matrices(n, L, EI)
+    th = discrete_axial_force(ratio * EPS_C, KB, GEO, EA, L, KT, dim=dim)
+    return means[0], th, st.accepted.mean() / st.step
+
+
+@pytest.mark.parametrize("ratio", [0.0, 3.0])
+def test_pinned_filament_2d_matches_discrete_theory(ratio):
+    f, th, acc = _pinned_force(ratio, 2, 4, seed=30 + int(ratio))
+    m, se = f.mean(), f.std(ddof=1) / np.sqrt(len(f))
+    assert acc > 0.5
+    assert se < 0.03 * F_C, f"standard error {se / F_C:.3f} F_c0 above the 0.03 F_c0 budget"
+    assert abs(m - th) < 3 * se, (
+        f"eps/eps_c0 = {ratio}: <F>/F_c0 = {m / F_C:.4f} +/- {se / F_C:.4f} vs discrete theory "
+        f"{th / F_C:.4f}: {abs(m - th) / se:.2f} standard errors (limit 3), dt = 0.1 tau_1"
+    )
+
+
+@pytest.mark.validate
+@pytest.mark.parametrize("dim", [2, 3])
+@pytest.mark.parametrize("ratio", [0.0, 3.0])
+def test_pinned_filament_matches_discrete_theory_long(dim, ratio):
+    f, th, acc = _pinned_force(ratio, dim, 6, seed=40 + 10 * dim + int(ratio), steps=1000, B=128)
+    m, se = f.mean(), f.std(ddof=1) / np.sqrt(len(f))
+    assert se < 0.015 * F_C, f"standard error {se / F_C:.3f} F_c0 above the 0.015 F_c0 budget"
+    assert abs(m - th) < 3 * se, (
+        f"{dim}D eps/eps_c0 = {ratio}: <F>/F_c0 = {m / F_C:.4f} +/- {se / F_C:.4f} vs discrete "
+        f"theory {th / F_C:.4f}: {abs(m - th) / se:.2f} standard errors (limit 3)"
+    )
+
+
+# -- input ---------------------------------------------------------------------------------------
+def test_zero_temperature_is_refused():
+    d = filament_scene(n=4, bath=False, dt=1e-6, integrator="metropolis")
+    with pytest.raises(ModelError, match="implicit.*femld solve"):
+        femld.run_scene(femld.Scene.model_validate(d))
+
+
+@pytest.mark.parametrize("opts", [{"theta": 0.2}, {"theta": 1.5}, {"thetta": 0.5}])
+def test_bad_options_are_named(opts):
+    model = _model(filament_scene(n=4))
+    spec = femld.scene.IntegratorSpec(type="metropolis", dt=1e-6, **opts)
+    with pytest.raises(ModelError, match="theta"):
+        femld.api.build_integrator(model, spec)
+
+
+def test_summary_reports_the_acceptance():
+    d = filament_scene(n=6, EA=1e5, noise="consistent", dt=1e-4, t_end=2e-3, ensemble=4)
+    d["integrator"]["type"] = "metropolis"
+    s = femld.run_scene(femld.Scene.model_validate(d)).summary
+    assert s["integrator"] == "metropolis" and s["start"] == "equilibrium"
+    assert 0.0 < s["acceptance"] <= 1.0
