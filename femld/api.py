@@ -38,7 +38,7 @@ def auto_dt(scene: Scene, model=None, accuracy: float = 0.01) -> Scene:
 
     model = scene.compile() if model is None else model
     spec = _require(scene, "integrator")
-    theta = float(spec.options.get("theta", 0.5))
+    theta = spec.options.get("theta", None if spec.type == "metropolis" else 0.5)
     dt, _ = recommend_dt(model, spec.type, accuracy, theta)
     return scene.model_copy(update={"integrator": spec.model_copy(update={"dt": dt})})
 
@@ -97,9 +97,12 @@ def validate_scene(scene: Scene) -> list[str]:
             f"time scales: tau_1 = {ts.tau_1:.6g} (slowest mode), explicit stability limit "
             f"2/lambda_max = {ts.explicit_limit:.6g} = {ts.explicit_limit / ts.tau_1:.3g} tau_1"
         )
-        for name, th in (("euler-maruyama", 0.5), ("implicit", 0.5), ("implicit", 1.0)):
+        rules = [("euler-maruyama", 0.5), ("implicit", 0.5), ("implicit", 1.0)]
+        if model.bath is not None:
+            rules.append(("metropolis", None))
+        for name, th in rules:
             dt, rule = recommend_dt(model, name, 0.01, th, scales=ts)
-            label = name if name != "implicit" else f"implicit theta={th:g}"
+            label = name if th is None or name == "euler-maruyama" else f"{name} theta={th:g}"
             lines.append(
                 f"recommended dt for 1 % accuracy, {label}: {dt:.3g} ({dt / ts.tau_1:.3g} "
                 f"tau_1; {rule})"

@@ -74,6 +74,10 @@ def _print_obs(summary: dict) -> None:
         print(f"  {k}: {v['mean']:.6g} +/- {sem_s}{rel}")
 
 
+def _warn(text: str) -> None:
+    print(f"femld: warning: {text}", file=sys.stderr)
+
+
 def cmd_run(args) -> int:
     from .simulation import NonFiniteError
 
@@ -94,7 +98,9 @@ def cmd_run(args) -> int:
         if not args.quiet:
             print(f"dt = {scene.integrator.dt:.6g} ({scene.integrator.type})")
     try:
-        res = run_recorded(scene, recording_reporters(args, scene), progress=not args.quiet)
+        res = run_recorded(
+            scene, recording_reporters(args, scene), progress=not args.quiet, warn=_warn
+        )
     except NonFiniteError as e:
         dest = _write_summary(Path(args.out), {**e.result.summary, "error": str(e)})
         print(f"femld: {e}\n  partial summary written to {dest}", file=sys.stderr)

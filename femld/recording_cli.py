@@ -87,8 +87,9 @@ def recording_reporters(args, scene) -> list:
     return reps
 
 
-def run_recorded(scene, reporters=(), progress: bool = False):
-    """``femld.run_scene`` with reporters: compile, build the integrator and run."""
+def run_recorded(scene, reporters=(), progress: bool = False, warn=None):
+    """``femld.run_scene`` with reporters: compile, build the integrator and run; ``warn`` is
+    called with each of the simulation's cautions before the run starts."""
     from .api import _require, build_integrator
     from .simulation import Simulation
 
@@ -96,6 +97,8 @@ def run_recorded(scene, reporters=(), progress: bool = False):
     integ = build_integrator(model, _require(scene, "integrator"))
     run = _require(scene, "run")
     sim = Simulation(model, integ, run, scene.observe, progress=progress, reporters=reporters)
+    for w in sim.warnings if warn is not None else ():
+        warn(w)
     return sim.run()
 
 

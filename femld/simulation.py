@@ -171,6 +171,14 @@ class Simulation:
         self.run_spec = run
         specs = [ObservableSpec(name=o) if isinstance(o, str) else o for o in observe]
         self.observables = compile_observables(model, specs)
+        #: one-line cautions about this run's results (also in ``summary["warnings"]``)
+        self.warnings: list[str] = []
+        if any(b.control is not None for b in self.observables):
+            from .estimators import zero_variance_valid
+
+            w = zero_variance_valid(model, integrator)
+            if w:
+                self.warnings.append(w)
         self.progress = progress
         self.n_steps = max(1, int(round(run.t_end / integrator.dt)))
         #: how the run starts (``summary["start"]``): run.start or its default
@@ -356,6 +364,8 @@ class Simulation:
             "active_terms": list(model.terms),
             "femld_version": __version__,
         }
+        if self.warnings:
+            out["warnings"] = list(self.warnings)
         if r.state.accepted is not None and r.state.step > 0:
             out["acceptance"] = float(r.state.accepted.mean() / r.state.step)
         return out

@@ -16,6 +16,9 @@ which dominates the filament observables (98.6 % of ``<w(L/2)^2>`` for a hinged 
     the equilibrium bias is set by the stiff stretching coupling, not by ``lambda_1``; the
     accuracy study (``benchmarks/accuracy_vs_cost.py``) measured about 2 % on ``<F>`` at the
     explicit limit, so the recommendation is the explicit one.
+``metropolis``
+    exact at any ``dt``; the rule is the integrator's own (``Metropolis.recommended_dt``): the
+    largest ``dt`` of a factor-2 grid whose short pilot run accepts at least 60 % of the moves.
 """
 
 from __future__ import annotations
@@ -87,7 +90,13 @@ def recommend_dt(
     scales: TimeScales | None = None,
 ) -> tuple[float, str]:
     """Recommended ``dt`` and the rule that set it (see module docstring)."""
+    from . import registry
+
     ts = scales or time_scales(model)
+    cls = registry.integrators.get(integrator)
+    own = getattr(cls, "recommended_dt", None)
+    if own is not None:  # an integrator with its own rule (e.g. metropolis: a pilot run)
+        return own(model, accuracy=accuracy, theta=theta, scales=ts)
     l1 = ts.lambda_min
     explicit = min(2 * accuracy / l1, 0.5 * ts.explicit_limit)
     if integrator in ("euler-maruyama", "finite-axial-drag"):

@@ -32,7 +32,7 @@ to ``pi`` for any ``dt`` (up to round-off): no time-step bias on any observable.
 On a linear model (``H = K``) the proposal is ``s' = M s + b + D z`` with ``M = f(C^-1 K)``
 rational and exactly reversible with respect to ``N(K^-1 f, kT K^-1)``: every move is accepted
 (``alpha = 1`` to round-off) and the chain is the ``implicit`` chain with ``stationary: exact``.
-``theta = 1/2`` (default) damps the stiffest modes least (amplification ``-> -1`` for
+``theta = 1/2`` damps the stiffest modes least (amplification ``-> -1`` for
 ``lambda dt >> 1``) but needs no state-dependent noise; ``theta = 1`` decorrelates them in one
 step (amplification ``1/(1 + lambda dt)``) at the price of a Cholesky factor of ``N(s)`` per
 proposal, and needs ``N(s)`` positive definite (a move to a state where it is not is rejected).
@@ -124,8 +124,11 @@ class Metropolis(Integrator):
         Compiled model; needs a bath.
     dt : float
         Proposal time step [time].
-    theta : float
-        Implicitness of the proposal, ``1/2 <= theta <= 1`` (default ``1/2``).
+    theta : float, optional
+        Implicitness of the proposal, ``1/2 <= theta <= 1``.  Default ``1`` (its stiff modes
+        decorrelate in one step, which measured better per second of run time on networks and
+        the double-well test) up to :attr:`DENSE_MAX` slow DOFs, ``1/2`` above (the sparse
+        path has no state-dependent noise factor).
     """
 
     name: ClassVar[str] = "metropolis"
@@ -138,7 +141,7 @@ class Metropolis(Integrator):
     #: models, large ensembles); above, member by member (LU of ``A`` and its determinant at once)
     BATCH_MAX: ClassVar[int] = 64
 
-    def __init__(self, model, dt: float, theta: float = 0.5):
+    def __init__(self, model, dt: float, theta: float | None = None):
         if model.bath is None:
             raise ModelError(
                 "integrator metropolis samples the Boltzmann distribution exp(-U/kT) and needs "
@@ -146,7 +149,18 @@ class Metropolis(Integrator):
                 "(relaxation dynamics) or `femld solve` (static equilibrium)"
             )
         super().__init__(model, dt, theta=theta)
-        if not (isinstance(theta, int | float) and 0.5 <= float(theta) <= 1.0):
+        n = model.n_red
+        self.nonlinear = not model.linear
+        fast = model.fast_axial if self.nonlinear else np.zeros(0, np.int64)
+        slow = np.setdiff1d(np.arange(n), fast)
+        self.fast, self.slow = fast, slow
+        ns = len(slow)
+        self.dense = ns <= self.DENSE_MAX
+        if theta is None:  # the better-mixing proposal wherever it can be formed
+            theta = 1.0 if self.dense else 0.5
+        if isinstance(theta, bool) or not (
+            isinstance(theta, int | float) and 0.5 <= float(theta) <= 1.0
+        ):
             raise ModelError(
                 f"integrator.theta = {theta!r}; the metropolis proposal needs 0.5 <= theta <= 1 "
                 "(0.5: trapezoidal, constant noise; 1: backward Euler, stiff modes decorrelate "
@@ -155,13 +169,6 @@ class Metropolis(Integrator):
         self.theta = float(theta)
         self.kT = float(model.bath.kT)
         self.noisy = True
-        n = model.n_red
-        self.nonlinear = not model.linear
-        fast = model.fast_axial if self.nonlinear else np.zeros(0, np.int64)
-        slow = np.setdiff1d(np.arange(n), fast)
-        self.fast, self.slow = fast, slow
-        ns = len(slow)
-        self.dense = ns <= self.DENSE_MAX
         self.state_noise = self.theta > 0.5
         if self.state_noise and not self.dense:
             raise ModelError(
@@ -215,7 +222,7 @@ class Metropolis(Integrator):
         return lines
 
     @classmethod
-    def recommended_dt(cls, model, accuracy: float = 0.01, theta: float = 0.5, scales=None):
+    def recommended_dt(cls, model, accuracy: float = 0.01, theta: float | None = None, scales=None):
         """``dt`` for an acceptance near :data:`TARGET_ACCEPTANCE` (a short pilot)."""
         dt, acc = pilot_dt(model, theta=theta, scales=scales)
         return dt, f"pilot acceptance {acc:.2f} (target {TARGET_ACCEPTANCE:.2f}; exact at any dt)"
@@ -513,7 +520,7 @@ class Metropolis(Integrator):
 
 def pilot_dt(
     model,
-    theta: float = 0.5,
+    theta: float | None = None,
     target: float = TARGET_ACCEPTANCE,
     ensemble: int = 8,
     steps: int = 20,
