@@ -289,3 +289,72 @@ def test_summary_reports_the_acceptance():
     s = femld.run_scene(femld.Scene.model_validate(d)).summary
     assert s["integrator"] == "metropolis" and s["start"] == "equilibrium"
     assert 0.0 < s["acceptance"] <= 1.0
+
+
+# -- a thermal network: equipartition over every slow mode ---------------------------------------
+def _small_network_scene(dt, steps, ensemble=16, seed=1):
+    from femld.networks import mikado, paper_scene
+    from femld.scene import Material, SimpleShear, ThermalBath
+
+    spec = mikado(
+        6,
+        length=2.5,
+        box=(3, 3),
+        seed=2,
+        material=Material(EI=100, EA=1e6),
+        bath=ThermalBath(kT=1, xi=1, noise="consistent"),
+        element_options={"frame": "corotational"},
+        shear=SimpleShear(gamma=1e-3),
+    )
+    d = paper_scene(spec, ensemble=ensemble, seed=seed).to_dict()
+    d["observe"] = ["energy"]
+    d["integrator"] = {"type": "metropolis", "dt": dt}
+    d["run"].update(t_end=dt * steps, burn_in=0.1 * dt * steps, sample_every=4)
+    return femld.Scene.model_validate(d)
+
+
+#: the paper's network time step (t* = 8 in 400 steps at EI = 100)
+PAPER_DT = 2.05e-6
+
+
+def _network_energy_excess(sc):
+    from femld.start import athermal_equilibrium
+
+    model = sc.compile()
+    E0 = total_energy(model, athermal_equilibrium(model)[None])[0]
+    res = femld.run_scene(sc, model=model)
+    o = res.summary["observables"]["energy"]
+    n_slow = model.n_red - len(model.fast_axial)
+    return o["mean"] - E0, o["sem"], n_slow, res.summary["acceptance"]
+
+
+@pytest.mark.parametrize("factor", [1, 10])
+def test_network_energy_is_at_equipartition(factor):
+    """Co-rotational 6-filament Mikado network (18 elements, 35 slow DOFs) at gamma = 1e-3:
+    <U> - U_0 = n_slow kT / 2 (the anharmonic correction, measured by the long run of
+    ``test_network_anharmonic_correction_is_small``, is below the error bar here), at the
+    paper's dt and 10x it.  The biased implicit theta = 1 step gives 5.6 here (33 %)."""
+    excess, se, n_slow, acc = _network_energy_excess(
+        _small_network_scene(factor * PAPER_DT, 800, seed=factor)
+    )
+    exact = 0.5 * n_slow * KT
+    assert acc > 0.3
+    assert se < 0.015 * exact, f"standard error {se:.3g} above the 1.5 % budget"
+    assert abs(excess - exact) < 3 * se, (
+        f"dt = {factor} x paper dt: <U> - U_0 = {excess:.3f} +/- {se:.3f}, n_slow kT / 2 = "
+        f"{exact}: {abs(excess - exact) / se:.2f} standard errors (limit 3)"
+    )
+
+
+@pytest.mark.validate
+def test_network_anharmonic_correction_is_small():
+    """Long run at a fifth of the paper's dt (acceptance ~0.85): the anharmonic correction to
+    equipartition on this network at gamma = 1e-3 is below 2 %."""
+    excess, se, n_slow, _ = _network_energy_excess(
+        _small_network_scene(0.2 * PAPER_DT, 6000, ensemble=32, seed=5)
+    )
+    exact = 0.5 * n_slow * KT
+    assert se < 0.006 * exact, f"standard error {se:.3g} above the 0.6 % budget"
+    assert abs(excess - exact) < 0.02 * exact + 3 * se, (
+        f"<U> - U_0 = {excess:.3f} +/- {se:.3f} vs n_slow kT / 2 = {exact}"
+    )
