@@ -4,11 +4,18 @@ A hinged-hinged filament with EI/(kT L) = 100 and EA L/kT = 1e6 is held at a fix
 shortening Delta = eps L; the time- and ensemble-averaged axial force <F> (positive in
 compression) is plotted against eps / eps_c0 together with the exact mode-sum theory
 (:mod:`femld.theory.buckling`): the continuum (lines) and the discrete model of the same mesh
-(thin lines).  The paper's fast-axial Euler-Maruyama scheme (Eqs. 13-18) runs the model.
+(thin lines).
+
+The default sampler is ``metropolis`` at ``dt = 0.1 tau_1``, about 10^4 times the explicit
+stability limit: its averages are the exact equilibrium of the discrete model, so the points
+fall on the thin lines within their error bars (1 SE of the ensemble mean).  ``--integrator
+euler-maruyama`` runs the paper's fast-axial explicit scheme (Eqs. 13-18) at 0.4 of its
+stability limit instead.
 
 Usage::
 
     python examples/fig4_buckling.py [--quick | --smoke] [--noise consistent|element]
+        [--integrator metropolis|euler-maruyama]
 """
 
 from __future__ import annotations
@@ -79,6 +86,7 @@ def main(argv=None):
     ap.add_argument("--quick", action="store_true", help="few points, short runs (~1.5 min)")
     ap.add_argument("--smoke", action="store_true", help="seconds-long runs (tests only)")
     ap.add_argument("--noise", default="consistent", choices=["consistent", "element"])
+    ap.add_argument("--integrator", default="metropolis", choices=["metropolis", "euler-maruyama"])
     ap.add_argument("--out", default="figures/fig4_buckling.png")
     args = ap.parse_args(argv)
     import matplotlib
@@ -91,15 +99,21 @@ def main(argv=None):
     elif args.quick:
         n, ratios, t_end, B = 4, [0.0, 1.0, 2.0, 3.0, 5.0, 10.0], 12 * TAU1, 16
     else:
-        n, ratios, t_end, B = 4, [0.0, 0.5, 1.0, 1.5, 2.0, 3.0, 4.0, 6.0, 8.0, 10.0], 20 * TAU1, 32
-    burn_in = min(4 * TAU1, 0.5 * t_end)
+        ratios = [0.0, 0.5, 1.0, 1.5, 2.0, 3.0, 4.0, 6.0, 8.0, 10.0]
+        n, t_end, B = 4, (40 if args.integrator == "metropolis" else 20) * TAU1, 64
+    # the equilibrium start leaves only the anharmonic part to relax
+    burn_in = min(2 * TAU1, 0.5 * t_end)
     t0 = time.perf_counter()
     table = []
     Kb, G = hinged_beam_matrices(n, L, EI)
     for dim in (2, 3):
         for k, r in enumerate(ratios):
             d = buckling_scene(r, dim, n, args.noise, 1.0, t_end, burn_in, B, seed=100 * dim + k)
-            d["integrator"]["dt"] = explicit_dt(d)
+            if args.integrator == "metropolis":
+                d["integrator"] = {"type": "metropolis", "dt": 0.1 * TAU1}
+                d["run"]["sample_every"] = 2
+            else:
+                d["integrator"]["dt"] = explicit_dt(d)
             res = femld.run_scene(femld.Scene.model_validate(d))
             o = res.summary["observables"]["axial_force"]
             th = discrete_axial_force(r * EPS_C, Kb, G, EA, L, KT, dim=dim)
@@ -111,6 +125,9 @@ def main(argv=None):
                 "discrete_theory": th / F_C,
                 "continuum_theory": continuum_axial_force(r * EPS_C, EI, EA, L, KT, dim=dim) / F_C,
                 "steps": res.summary["steps"],
+                "dt_over_tau1": res.summary["dt"] / TAU1,
+                "integrator": res.summary["integrator"],
+                "acceptance": res.summary.get("acceptance"),
                 "wall_s": res.summary["wall_s"],
             }
             table.append(row)
@@ -147,11 +164,16 @@ def main(argv=None):
             mfc="none",
             capsize=3,
             color="C0" if dim == 2 else "C3",
-            label=f"FEM-LD {dim}D ({B} runs)",
+            label=f"FEM-LD {dim}D ({B} runs, 1 SE)",
         )
     ax.set_xlabel(r"$\varepsilon/\varepsilon_{c0}$")
     ax.set_ylabel(r"$\langle F\rangle / F_{c0}$")
-    ax.set_title(r"thermal buckling, $EI/k_BTL=100$, $EAL/k_BT=10^6$")
+    how = (
+        r"metropolis, $\Delta t = 0.1\,\tau_1$ (exact)"
+        if args.integrator == "metropolis"
+        else r"Euler-Maruyama, $\Delta t = 0.4\,\Delta t_{\max}$"
+    )
+    ax.set_title(r"thermal buckling, $EI/k_BTL=100$, $EAL/k_BT=10^6$" + "\n" + how, fontsize=10)
     ax.axhline(0, color="0.8", lw=0.5)
     ax.legend(fontsize=7, loc="lower right")
     fig.tight_layout()
