@@ -358,3 +358,34 @@ def test_network_anharmonic_correction_is_small():
     assert abs(excess - exact) < 0.02 * exact + 3 * se, (
         f"<U> - U_0 = {excess:.3f} +/- {se:.3f} vs n_slow kT / 2 = {exact}"
     )
+
+
+@pytest.mark.parametrize("frame", ["fixed", "corotational"])
+def test_sparse_path_computes_the_dense_operators(frame):
+    """The bordered sparse LU (large models) gives the same proposal, reverse operator and
+    log-determinant differences as the dense Schur complement, and its noise has covariance
+    2 kT C_ss."""
+    d = buckling_scene(3.0, 2, 6, "consistent", 1.0, 1.0, 0.0, 3, 1)
+    d["model"]["element_options"] = {"frame": frame}
+    model = _model(d)
+    dt = 0.1 * TAU1
+    dense = Metropolis(model, dt, theta=0.5)
+    sparse = type("SparseMetropolis", (Metropolis,), {"DENSE_MAX": 2})(model, dt, theta=0.5)
+    assert dense.dense and not sparse.dense
+    S = sparse._SC.toarray()
+    np.testing.assert_allclose(S @ S.T, 2 * KT * dense._Css, rtol=1e-12, atol=1e-14)
+    q0 = equilibrium_start(model, 3, _rng(60))
+    pd, ps = dense._point(q0), sparse._point(q0)
+    xi = np.sqrt(dt) * dense._noise(pd, _rng(61).standard_normal((3, dense.n_random)))
+    dd, dad = dense._solve(pd, xi - dt * pd.g)
+    ds, das = sparse._solve(ps, xi - dt * ps.g)
+    np.testing.assert_allclose(ds, dd, rtol=1e-10, atol=1e-12 * np.abs(dd).max())
+    np.testing.assert_allclose(das, dad, rtol=1e-10, atol=1e-12 * np.abs(dad).max())
+    qp = pd.q.copy()
+    qp[:, dense.slow] += dd
+    nd, ns = dense._point(qp), sparse._point(qp)
+    np.testing.assert_allclose(nd.logdetA - pd.logdetA, ns.logdetA - ps.logdetA, rtol=0, atol=1e-9)
+    np.testing.assert_allclose(sparse._apply(ns, dd), dense._apply(nd, dd), rtol=1e-10)
+    np.testing.assert_allclose(
+        sparse._noise_quadratic(ns, xi), dense._noise_quadratic(nd, xi), rtol=1e-10
+    )
