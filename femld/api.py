@@ -12,7 +12,14 @@ from .model import ModelError
 from .observables import compile_observables, evaluate
 from .scene import IntegratorSpec, RunSpec, Scene
 
-__all__ = ["auto_dt", "build_integrator", "run_scene", "solve_scene", "validate_scene"]
+__all__ = [
+    "auto_dt",
+    "build_integrator",
+    "check_accuracy",
+    "run_scene",
+    "solve_scene",
+    "validate_scene",
+]
 
 
 def build_integrator(model, spec: IntegratorSpec):
@@ -32,12 +39,26 @@ def _require(scene: Scene, what: str):
     return val
 
 
+def check_accuracy(accuracy: float, flag: str = "accuracy") -> float:
+    """Refuse a target accuracy outside ``0 < accuracy < 0.5`` (ValueError naming ``flag``)."""
+    a = float(accuracy)
+    if not 0.0 < a < 0.5:
+        raise ValueError(
+            f"{flag} {accuracy:g}: give a relative accuracy between 0 and 0.5, e.g. 0.01 for "
+            "1 %; it is the tolerated bias of the slowest mode's variance, and the time-step "
+            "rules are first-order expansions in it that mean nothing near 1"
+        )
+    return a
+
+
 def auto_dt(scene: Scene, model=None, accuracy: float = 0.01) -> Scene:
     """The scene with ``integrator.dt`` replaced by :func:`femld.timestep.recommend_dt`."""
     from .timestep import recommend_dt
 
+    check_accuracy(accuracy)
     model = scene.compile() if model is None else model
     spec = _require(scene, "integrator")
+    registry.integrators.get(spec.type).check_options(spec.options)
     theta = spec.options.get("theta", None if spec.type == "metropolis" else 0.5)
     dt, _ = recommend_dt(model, spec.type, accuracy, theta)
     return scene.model_copy(update={"integrator": spec.model_copy(update={"dt": dt})})
@@ -91,6 +112,7 @@ def validate_scene(scene: Scene) -> list[str]:
         lines.append("observables: " + ", ".join(o.key for o in scene.observe))
     from .timestep import recommend_dt, time_scales
 
+    ts = None
     if model.n_red <= 3000:
         ts = time_scales(model)
         lines.append(
@@ -111,11 +133,28 @@ def validate_scene(scene: Scene) -> list[str]:
         integ = build_integrator(model, scene.integrator)
         lines += integ.describe()
         if scene.run is not None:
+            from .resources import available_memory, check_run_memory, fmt_bytes
+            from .simulation import time_scale_warnings
+
             n = max(1, int(round(scene.run.t_end / integ.dt)))
             lines.append(
                 f"run: {n} steps x ensemble {scene.run.ensemble} "
                 f"(= {n * scene.run.ensemble * model.n_elements:.3g} element-steps)"
             )
+            est = check_run_memory(model, integ, scene.run, len(scene.observe))
+            avail = available_memory()
+            lines.append(
+                f"memory: about {fmt_bytes(est.total)}"
+                + (f" of {fmt_bytes(avail)} available" if avail is not None else "")
+            )
+            if ts is not None:
+                tau = ts.tau_1 if np.isfinite(ts.tau_1) and ts.tau_1 > 0 else None
+            else:
+                from .timestep import slowest_relaxation_time
+
+                tau = slowest_relaxation_time(model)
+            for w in time_scale_warnings(model, scene.run, tau):
+                lines.append(f"warning: {w}")
     if model.bath is None:
         lines.append("bath: none (zero temperature: no random numbers are drawn)")
     return lines

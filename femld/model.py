@@ -240,14 +240,30 @@ class Model:
         fixed_t = np.zeros(n_nodes, bool)
         fixed_r = np.zeros(n_nodes, bool)
         by_id = {m.id: m for m in meshes}
+        supported: dict[int, int] = {}
         for si, s in enumerate(spec.supports):
             m = by_id[s.filament]
             node = int(m.nodes[_node_index(s.at, m)])
-            if fixed_t[node] and s.type == "prescribed":
-                raise ModelError(
-                    f"model.supports[{si}]: node {s.at} of {s.filament!r} already has a fixed "
-                    "displacement; give one support per node"
+            if node in supported:
+                o = spec.supports[supported[node]]
+                same = o.model_dump(exclude={"filament", "at"}) == s.model_dump(
+                    exclude={"filament", "at"}
                 )
+                if same:  # the same support again (e.g. one per filament at a weld): redundant
+                    continue
+                where = (
+                    f"node {_node_index(s.at, m)} of {s.filament!r}"
+                    if o.filament == s.filament
+                    else f"one node (node {o.at} of {o.filament!r} is welded to node {s.at} of "
+                    f"{s.filament!r})"
+                )
+                raise ModelError(
+                    f"model.supports[{supported[node]}] ({o.type}) and model.supports[{si}] "
+                    f"({s.type}) both act on {where}, with different constraints; a node takes "
+                    "one support: keep one (a clamp fixes displacement and rotation, a hinge the "
+                    "displacement only, a prescribed support sets the displacement)"
+                )
+            supported[node] = si
             fixed_t[node] = True
             if s.type == "clamp":
                 fixed_r[node] = True

@@ -11,12 +11,25 @@ Built-ins (scene names):
 ``midpoint_deflection``
     signed transverse deflection of that node (first normal in 3D).
 ``end_to_end``
-    distance between the filament's end nodes in the deformed configuration.
+    distance between the filament's end nodes in the deformed configuration.  On the linear
+    (inextensible, small-deflection) path the axial displacements are eliminated, so the ends
+    keep their reference axial positions and the transverse deflections only add to the
+    distance: ``end_to_end >= L`` there (by ``~ (w_end - w_start)^2 / (2 L)``), although a real
+    inextensible filament has ``end_to_end <= L``.  The small-deflection model does not conserve
+    arc length; give ``material.EA`` for a model whose end-to-end distance shortens as the
+    filament bends (e.g. a cantilever: there the linear tip deflection grows without the tip
+    moving back).
 ``energy``
     elastic energy (bending, plus stretching when EA is given) of the filament or the model.
 ``axial_force``
     axial force averaged along the filament (element-length weighted), positive in compression,
     ``F = -EA eps`` (needs ``material.EA``).
+
+The three above measure one filament.  In a scene with several filaments they need its id
+(``observe: [{name: midpoint_w2, filament: f2}]``, summary key ``midpoint_w2[f2]``); without
+one, compiling the observables fails with a :class:`~femld.model.ModelError` listing the
+filament ids (it used to measure the first filament silently).  ``energy`` and
+``axial_force`` without a filament cover the whole model.
 
 Simple shear (scenes with ``model.shear``):
 
@@ -90,12 +103,16 @@ class Observable:
     doc: str = ""
     needs_shear: bool = False
     grad: Callable | None = None
+    #: measures one filament: a scene with several filaments must name it
+    per_filament: bool = False
 
 
-def _reg(name: str, needs_ea: bool = False, needs_shear: bool = False, grad=None):
+def _reg(
+    name: str, needs_ea: bool = False, needs_shear: bool = False, grad=None, per_filament=False
+):
     def deco(fn):
         registry.observables.register(name)(
-            Observable(name, fn, needs_ea, fn.__doc__ or "", needs_shear, grad)
+            Observable(name, fn, needs_ea, fn.__doc__ or "", needs_shear, grad, per_filament)
         )
         return fn
 
@@ -148,7 +165,7 @@ def _midpoint_w2_grad(model, q, fi):
     return _reduce_full(model, A @ (2.0 * w / A.shape[1]))
 
 
-@_reg("midpoint_w2", grad=_midpoint_w2_grad)
+@_reg("midpoint_w2", grad=_midpoint_w2_grad, per_filament=True)
 def _midpoint_w2(model, x, fi):
     """Mean square transverse deflection of the midpoint node (per transverse direction)."""
     A = np.stack(midpoint_selectors(model, fi), axis=1)
@@ -159,15 +176,20 @@ def _midpoint_deflection_grad(model, q, fi):
     return _reduce_full(model, midpoint_selectors(model, fi)[0])
 
 
-@_reg("midpoint_deflection", grad=_midpoint_deflection_grad)
+@_reg("midpoint_deflection", grad=_midpoint_deflection_grad, per_filament=True)
 def _midpoint_deflection(model, x, fi):
     """Signed transverse deflection of the midpoint node."""
     return x @ midpoint_selectors(model, fi)[0]
 
 
-@_reg("end_to_end")
+@_reg("end_to_end", per_filament=True)
 def _end_to_end(model, x, fi):
-    """End-to-end distance of the deformed filament."""
+    """End-to-end distance of the deformed filament.
+
+    On the linear (inextensible, small-deflection) path it can exceed the contour length ``L``:
+    the axial displacements are eliminated, so bending does not pull the ends together (see the
+    module docstring); give ``material.EA`` where the shortening matters.
+    """
     m = _fil(model, fi)
     nd = model.node_dofs
     trans = np.array(model.elements.translation_dofs)
@@ -293,6 +315,14 @@ def compile_observables(model, specs) -> list[BoundObservable]:
             raise ModelError(
                 f"observe: {s.name} is a simple-shear observable; add model.shear: "
                 "{gamma: ...} to the scene or drop the observable"
+            )
+        if obs.per_filament and s.filament is None and len(ids) > 1:
+            raise ModelError(
+                f"observe: {s.name} measures one filament and the model has {len(ids)} ("
+                + ", ".join(ids[:8])
+                + (", ..." if len(ids) > 8 else "")
+                + f"); name it, e.g. observe: [{{name: {s.name}, filament: {ids[0]}}}] (one "
+                "entry per filament to measure)"
             )
         fi = None if s.filament is None else ids.index(s.filament)
         control = None

@@ -41,7 +41,7 @@ def add_run_options(run_parser: argparse.ArgumentParser) -> None:
         default=None,
         metavar="N",
         help="record every N steps (default: the scene's record.every, else run.sample_every, "
-        "so that `femld replay` reproduces the run's summary exactly)",
+        "so that femld replay reproduces the run's summary exactly)",
     )
     g.add_argument(
         "--checkpoint", metavar="PATH", default=None, help="write a resumable checkpoint (.npz)"
@@ -154,7 +154,8 @@ def cmd_export(args) -> int:
         raise SceneError("VTU export needs meshio: pip install 'femld[record]'") from None
     if not 0 <= args.member < rec.q.shape[1]:
         raise SceneError(
-            f"--member {args.member}: the recording has ensemble members 0..{rec.q.shape[1] - 1}"
+            f"--member {args.member}: the recording has ensemble members "
+            f"0..{rec.q.shape[1] - 1}; pick one of them"
         )
     pvd = export_frames(rec.model, rec.steps, rec.times, rec.q, args.vtu, member=args.member)
     if not args.quiet:
@@ -164,10 +165,15 @@ def cmd_export(args) -> int:
 
 def cmd_resume(args) -> int:
     from .checkpoint import load_checkpoint, resume
-    from .simulation import NonFiniteError
+    from .cli import _interrupted
+    from .simulation import Interrupted, NonFiniteError
 
     ck = load_checkpoint(args.checkpoint)
     out = args.out or ck.options.get("out") or str(Path(args.checkpoint).resolve().parent)
+    if not args.out:
+        from .cli import check_output_path
+
+        check_output_path(out, "--out (from the checkpoint)", "dir")
     rerun = False if args.no_rerun else args.rerun
     if args.rerun_every is not None:
         _positive(args.rerun_every, "--rerun-every")
@@ -176,6 +182,15 @@ def cmd_resume(args) -> int:
     try:
         r = resume(
             args.checkpoint, rerun=rerun, rerun_every=args.rerun_every, progress=not args.quiet
+        )
+    except Interrupted as e:
+        return _interrupted(
+            e,
+            Path(out),
+            args,
+            what="partial summary (resumed part only)",
+            hint=f"\n  the checkpoint {args.checkpoint} holds the latest saved step: resume it "
+            "again to go on",
         )
     except NonFiniteError as e:
         dest = _write_summary(Path(out), {**e.result.summary, "error": str(e)})
@@ -194,15 +209,48 @@ def cmd_resume(args) -> int:
     return 0
 
 
+#: file types ``femld plot --out`` writes (matplotlib's savefig formats)
+PLOT_SUFFIXES = (".png", ".pdf", ".svg", ".jpg", ".jpeg")
+
+
+def plot_destination(out, recording) -> Path:
+    """Where ``femld plot --out OUT`` writes: ``OUT`` itself when it names an image file,
+    ``OUT/<recording name>.png`` when it is a directory (existing, or written with a trailing
+    slash); anything else is refused, so no file is made where none was asked for."""
+    p = Path(out)
+    if p.is_dir() or str(out).endswith(("/", os.sep)):
+        dest = p / f"{Path(recording).stem}.png"
+    elif p.suffix.lower() in PLOT_SUFFIXES:
+        dest = p
+    else:
+        raise SceneError(
+            f"--out {out}: give an image file name ending in {', '.join(PLOT_SUFFIXES)}, or a "
+            f"directory (existing, or written as {out}/) to get {out}/"
+            f"{Path(recording).stem}.png"
+        )
+    from .cli import check_output_path
+
+    return check_output_path(dest, "--out", "file")
+
+
 def cmd_plot(args) -> int:
     from .replay import load, plot_recording
 
+    dest = plot_destination(args.out, args.recording)
     rec = load(args.recording)
     try:
         import matplotlib  # noqa: F401
     except ImportError:
         raise SceneError("plotting needs matplotlib: pip install 'femld[plot]'") from None
-    dest = plot_recording(rec, args.out, n_shapes=args.shapes, member=args.member)
+    B = rec.q.shape[1]
+    if not 0 <= args.member < B:
+        raise SceneError(
+            f"--member {args.member}: the recording has ensemble members 0..{B - 1}; pick one "
+            "of them"
+        )
+    if args.shapes < 0:
+        raise SceneError(f"--shapes {args.shapes}: give a number of snapshots >= 0")
+    dest = plot_recording(rec, dest, n_shapes=args.shapes, member=args.member)
     if not args.quiet:
         print(f"plot: {dest}")
     return 0
@@ -236,10 +284,8 @@ def cmd_view(args) -> int:
 
 def add_recording_commands(sub) -> None:
     """Add ``replay``, ``export``, ``resume``, ``plot`` and ``view`` to the subparsers ``sub``."""
-    p = sub.add_parser(
-        "replay",
-        help="rebuild the summary from a .rrd recording; --resimulate checks it bitwise",
-    )
+    text = "rebuild the summary from a .rrd recording; --resimulate checks it bitwise"
+    p = sub.add_parser("replay", help=text, description=text)
     p.add_argument("recording")
     p.add_argument("--out", default=None, help="write DIR/summary.json (over the recorded frames)")
     p.add_argument(
@@ -250,14 +296,16 @@ def add_recording_commands(sub) -> None:
     p.add_argument("--quiet", action="store_true")
     p.set_defaults(fn=cmd_replay)
 
-    e = sub.add_parser("export", help="write a recording as ParaView .vtu frames and a .pvd")
+    text = "write a recording as ParaView .vtu frames and a .pvd"
+    e = sub.add_parser("export", help=text, description=text)
     e.add_argument("recording")
     e.add_argument("--vtu", required=True, metavar="DIR", help="output directory")
     e.add_argument("--member", type=int, default=0, help="ensemble member (0)")
     e.add_argument("--quiet", action="store_true")
     e.set_defaults(fn=cmd_export)
 
-    r = sub.add_parser("resume", help="continue a run from its checkpoint (bitwise identical)")
+    text = "continue a run from its checkpoint (bitwise identical)"
+    r = sub.add_parser("resume", help=text, description=text)
     r.add_argument("checkpoint")
     r.add_argument("--out", default=None, help="output directory (default: the run's --out)")
     r.add_argument("--quiet", action="store_true")
@@ -265,16 +313,33 @@ def add_recording_commands(sub) -> None:
     g.add_argument("--rerun", default=None, metavar="PATH", help="record to PATH")
     g.add_argument("--no-rerun", action="store_true", help="do not continue the recording")
     r.add_argument("--rerun-every", type=int, default=None, metavar="N")
+    r.add_argument(
+        "--no-partial",
+        action="store_true",
+        help="on SIGINT/SIGTERM write nothing (default: the partial summary, marked 'error')",
+    )
     r.set_defaults(fn=cmd_resume)
 
-    pl = sub.add_parser("plot", help="PNG of the observables vs time and a few shapes")
+    text = (
+        "PNG of the observables against time (in units of tau_1 with a bath) and a few shapes "
+        "(displacements magnified, factor in the title)"
+    )
+    pl = sub.add_parser(
+        "plot", help="PNG of the observables vs time and a few shapes", description=text
+    )
     pl.add_argument("recording")
-    pl.add_argument("--out", required=True, help="PNG file")
+    pl.add_argument(
+        "--out",
+        required=True,
+        metavar="PATH",
+        help="image file (.png, .pdf, .svg), or a directory: DIR/<recording name>.png",
+    )
     pl.add_argument("--shapes", type=int, default=5, help="number of shape snapshots (5)")
     pl.add_argument("--member", type=int, default=0, help="ensemble member of the shapes (0)")
     pl.add_argument("--quiet", action="store_true")
     pl.set_defaults(fn=cmd_plot)
 
-    v = sub.add_parser("view", help="open a recording in the rerun viewer (needs a display)")
+    text = "open a recording in the rerun viewer (needs a display)"
+    v = sub.add_parser("view", help=text, description=text)
     v.add_argument("recording")
     v.set_defaults(fn=cmd_view)

@@ -426,33 +426,133 @@ def resimulate(rec: Recording, progress: bool = False) -> tuple[Mismatch | None,
 
 
 # -- plot --------------------------------------------------------------------------------------
+#: axis units of the built-in observables (``energy`` is in units of kT with a bath)
+OBSERVABLE_UNITS = {
+    "midpoint_w2": "[length^2]",
+    "midpoint_deflection": "[length]",
+    "end_to_end": "[length]",
+    "energy": "[energy units]",
+    "axial_force": "[force units]",
+    "shear_force": "[force units]",
+    "shear_stress": "[force / length^2]",
+    "nonaffinity": "[dimensionless]",
+}
+
+
+def _hinged_like(model, fi: int) -> bool:
+    """Both ends of filament ``fi`` have their displacement fixed and their rotation free (a
+    hinge, or a prescribed displacement without a rotation): the Euler buckling case with
+    ``F_c0 = pi^2 EI / L^2``."""
+    m = model.filaments[fi]
+    last = len(m.nodes) - 1
+    ends = {0: False, last: False}
+    for s in model.spec.supports:
+        if s.filament != m.id:
+            continue
+        j = 0 if s.at == "start" else last if s.at == "end" else int(s.at)
+        if j in ends:
+            ends[j] = s.type == "hinge" or (s.type == "prescribed" and s.rotation is None)
+    return all(ends.values())
+
+
+def euler_force(model, fi: int | None) -> float | None:
+    """``F_c0 = pi^2 EI / L^2`` of filament ``fi`` (the only filament when None) when its ends
+    are hinged-like, else None."""
+    if fi is None:
+        if len(model.filaments) != 1:
+            return None
+        fi = 0
+    if not _hinged_like(model, fi):
+        return None
+    EI = float(model.spec.filaments[fi].material.EI)
+    return float(np.pi**2 * EI / model.filaments[fi].length ** 2)
+
+
+def _axis(model, b) -> tuple[float, str]:
+    """Scale and label of an observable's axis: ``value / scale`` is plotted."""
+    name, key = b.obs.name, b.key
+    if name == "axial_force":
+        fc = euler_force(model, b.filament_index)
+        if fc is not None:
+            return fc, f"{key} / F_c0\n(F_c0 = pi^2 EI / L^2 = {fc:.4g})"
+    if name == "energy" and model.bath is not None:
+        kT = float(model.bath.kT)
+        return kT, f"{key} / kT" + (f"\n(kT = {kT:g})" if kT != 1.0 else "")
+    return 1.0, f"{key} {OBSERVABLE_UNITS.get(name, '[units of the observable]')}"
+
+
 def plot_recording(rec: Recording, out, n_shapes: int = 5, member: int = 0) -> Path:
-    """PNG with the observables (ensemble mean) against time and a few shape snapshots."""
+    """PNG with the observables (ensemble mean) against time and a few shape snapshots.
+
+    Time is in units of the slowest relaxation time ``tau_1`` when the model has a bath
+    (:func:`femld.timestep.slowest_relaxation_time`), else in the scene's time unit.  The axial
+    force is divided by ``F_c0 = pi^2 EI / L^2`` of the filament when both its ends are
+    hinged-like, the energy by ``kT``; every other axis names its unit.  The shapes show
+    ``X + s u`` with the magnification ``s`` in the title (1: true scale).  ``out`` is the image
+    file written (nothing else is).
+    """
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
     from .observables import compile_observables, evaluate
-    from .reporters.vtu import node_positions
 
     model = rec.model
+    B = rec.q.shape[1]
+    if not 0 <= member < B:
+        raise ValueError(f"member {member}: the recording has ensemble members 0..{B - 1}")
     bound = compile_observables(model, rec.scene.observe)
     vals: dict[str, list[float]] = {b.key: [] for b in bound}
     for i in range(rec.n_frames):
         for k, v in evaluate(model, bound, rec.full(i)).items():
             vals[k].append(float(np.mean(v)))
+    tau = None
+    if model.bath is not None:
+        from .timestep import slowest_relaxation_time
+
+        tau = slowest_relaxation_time(model)
+    if tau is not None:
+        t, t_label = np.asarray(rec.times) / tau, f"t / tau_1   (tau_1 = {tau:.4g})"
+    else:
+        t, t_label = np.asarray(rec.times), "t [time units of the scene]"
     n_obs = len(bound)
-    fig = plt.figure(figsize=(9, 2.4 * n_obs + 4.2), layout="constrained")
-    gs = fig.add_gridspec(n_obs + 1, 1, height_ratios=[1] * n_obs + [1.8])
+    n_shapes = max(0, int(n_shapes))
+    rows = n_obs + (1 if n_shapes else 0)
+    if rows == 0:
+        raise ValueError("nothing to plot: the scene observes nothing and no shapes were asked")
+    fig = plt.figure(figsize=(9, 2.4 * n_obs + (4.2 if n_shapes else 0.6)), layout="constrained")
+    gs = fig.add_gridspec(rows, 1, height_ratios=[1] * n_obs + ([1.8] if n_shapes else []))
     for r, b in enumerate(bound):
         ax = fig.add_subplot(gs[r])
-        ax.plot(rec.times, vals[b.key], lw=1.0)
-        ax.set_ylabel(b.key)
-        ax.set_xlabel("simulated time")
+        scale, label = _axis(model, b)
+        ax.plot(t, np.asarray(vals[b.key]) / scale, lw=1.0)
+        ax.set_ylabel(label)
+        ax.set_xlabel(t_label)
         ax.grid(alpha=0.3)
         if r == 0:
-            ax.set_title(f"{rec.path.name}: ensemble mean of {rec.q.shape[1]} member(s)")
+            ax.set_title(f"{rec.path.name}: ensemble mean of {B} member(s)")
+    if n_shapes:
+        _plot_shapes(
+            fig.add_subplot(gs[n_obs], **({"projection": "3d"} if model.dimension == 3 else {})),
+            rec,
+            model,
+            n_shapes,
+            member,
+            tau,
+        )
+    out = Path(out)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(out, dpi=110)
+    plt.close(fig)
+    return out
+
+
+def _plot_shapes(ax, rec, model, n_shapes, member, tau) -> None:
+    import matplotlib.pyplot as plt
+
+    from .reporters.vtu import node_positions
+
     picks = np.unique(np.linspace(0, rec.n_frames - 1, min(n_shapes, rec.n_frames)).astype(int))
     dim = model.dimension
     X = model.X
@@ -460,10 +560,6 @@ def plot_recording(rec: Recording, out, n_shapes: int = 5, member: int = 0) -> P
     disp = [rec.full(i)[member] for i in picks]
     umax = max((float(np.abs(node_positions(model, x) - X).max()) for x in disp), default=0.0)
     scale = 1.0 if umax == 0 or umax > 0.1 * L else 0.1 * L / umax
-    if dim == 3:
-        ax = fig.add_subplot(gs[n_obs], projection="3d")
-    else:
-        ax = fig.add_subplot(gs[n_obs])
     cmap = plt.get_cmap("viridis")
     for c, (i, x) in enumerate(zip(picks, disp, strict=True)):
         pos = node_positions(model, x)
@@ -471,18 +567,17 @@ def plot_recording(rec: Recording, out, n_shapes: int = 5, member: int = 0) -> P
         color = cmap(c / max(1, len(picks) - 1))
         for k, m in enumerate(model.filaments):
             p = pos[m.nodes]
-            label = f"t = {rec.times[i]:.4g}" if k == 0 else None
+            t = f"t = {rec.times[i] / tau:.3g} tau_1" if tau else f"t = {rec.times[i]:.4g}"
+            label = t if k == 0 else None
             ax.plot(*[p[:, a] for a in range(dim)], color=color, lw=1.2, label=label)
     ax.set_title(
-        f"shapes of member {member}"
-        + (f" (displacements magnified x{scale:.3g})" if scale != 1.0 else "")
+        f"shapes of member {member}: "
+        + (
+            f"displacements magnified x{scale:.3g} (X + {scale:.3g} u)"
+            if scale != 1.0
+            else "true scale (displacements not magnified)"
+        )
     )
     ax.legend(fontsize=7, loc="best")
-    if dim == 2:
-        ax.set_xlabel("x")
-        ax.set_ylabel("y")
-    out = Path(out)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(out, dpi=110)
-    plt.close(fig)
-    return out
+    for name in "xyz"[:dim]:
+        getattr(ax, f"set_{name}label")(f"{name} [length units]")

@@ -9,7 +9,10 @@ Units are whatever consistent set the user picks; the examples use reduced units
 ``xi L^4 / (kT L)``.  Physical presets live in :mod:`femld.materials`.
 
 Validation happens here: a bad scene fails at construction with a message naming the field and
-the fix.
+the fix.  Every number must be finite (``.inf`` and ``.nan`` are refused) and the material, bath
+and drag values must lie in the ranges where float64 arithmetic still resolves the model
+(:data:`MAGNITUDE_RANGE` for each value, :data:`EI_KT_L_RANGE` and :data:`EA_L2_EI_RANGE` for the
+dimensionless groups; see :func:`check_numeric_ranges`).
 """
 
 from __future__ import annotations
@@ -24,8 +27,6 @@ from pydantic import (
     BaseModel,
     ConfigDict,
     Field,
-    NonNegativeFloat,
-    PositiveFloat,
     PositiveInt,
     field_validator,
     model_serializer,
@@ -35,6 +36,10 @@ from pydantic import (
 from . import registry
 
 __all__ = [
+    "MAGNITUDE_RANGE",
+    "EI_KT_L_RANGE",
+    "EA_L2_EI_RANGE",
+    "GJ_EI_RANGE",
     "Material",
     "Filament",
     "Hinge",
@@ -68,6 +73,29 @@ class _Frozen(BaseModel):
 
 NodeRef = Literal["start", "end"] | Annotated[int, Field(ge=0)]
 
+#: a finite float (``.inf`` and ``.nan`` are refused with "Input should be a finite number")
+Finite = Annotated[float, Field(allow_inf_nan=False)]
+PositiveFinite = Annotated[float, Field(gt=0, allow_inf_nan=False)]
+NonNegativeFinite = Annotated[float, Field(ge=0, allow_inf_nan=False)]
+
+#: range of every material, bath and drag value and of every coordinate, load and displacement
+#: component (absolute values; zero is allowed where the field allows it): products of three
+#: such numbers stay inside float64's range (1e-308 .. 1e308), as the stiffness, friction and
+#: noise matrices need
+MAGNITUDE_RANGE = (1e-100, 1e100)
+#: range of ``EI / (kT L)`` (persistence length over filament length): below it the thermal
+#: deflections ``~ sqrt(kT L^3 / EI)`` exceed the filament length by orders of magnitude and every
+#: run leaves its physical bounds; above it they fall below ``1e-5 L``, so the von Karman strain
+#: ``(w')^2 / 2 ~ 1e-10`` keeps fewer than 6 of float64's 16 digits next to the O(1) coordinates
+EI_KT_L_RANGE = (1e-6, 1e10)
+#: range of ``EA L^2 / EI`` (stretching over bending stiffness; ``4 (L / a)^2`` for a solid rod of
+#: radius ``a``): above it the stiffness matrix's condition number passes ``1e12 n`` and the
+#: solves keep fewer than 4 digits; below it the filament is softer in stretching than in
+#: bending, which no slender rod is (the von Karman kinematics no longer hold)
+EA_L2_EI_RANGE = (1e-2, 1e12)
+#: range of ``GJ / EI`` (torsional over bending rigidity; 1 / (1 + poisson) for a solid rod)
+GJ_EI_RANGE = (1e-6, 1e6)
+
 
 class Material(_Frozen):
     """Elastic constants of a filament.
@@ -76,20 +104,32 @@ class Material(_Frozen):
     ----------
     EI : float
         Bending rigidity [energy x length]; ``EI = kT * L_p`` with ``L_p`` the persistence length.
+        Finite, within :data:`MAGNITUDE_RANGE`; with a bath ``EI / (kT L)`` must lie in
+        :data:`EI_KT_L_RANGE` (1e-6 .. 1e10) for every filament of length ``L``.
     EA : float, optional
         Stretching rigidity [force].  Absent: the filament is inextensible and small-deflection
-        (the linear path of Eqs. 2-11).  Present: extensible with the von Karman strain (Eq. 12).
+        (the linear path of Eqs. 2-11).  Present: extensible with the von Karman strain (Eq. 12);
+        ``EA L^2 / EI`` must lie in :data:`EA_L2_EI_RANGE` (1e-2 .. 1e12).
     """
 
-    EI: PositiveFloat
-    EA: PositiveFloat | None = None
-    GJ: PositiveFloat | None = Field(
-        None,
-        description="torsional rigidity kT L_T [energy x length]; used by twist-bend elements",
+    EI: PositiveFinite = Field(
+        description="bending rigidity kT L_p [energy x length]; with a bath EI / (kT L) must "
+        "lie in 1e-6 .. 1e10 (float64 resolves the thermal deflections there)",
     )
-    twist_bend: float | None = Field(
+    EA: PositiveFinite | None = Field(
         None,
-        description="twist-bend coupling rigidity kT L_TB (Eq. 20) [energy x length]; needs GJ",
+        description="stretching rigidity [force]; EA L^2 / EI must lie in 1e-2 .. 1e12 (above "
+        "it the stiffness matrix is too ill-conditioned for float64)",
+    )
+    GJ: PositiveFinite | None = Field(
+        None,
+        description="torsional rigidity kT L_T [energy x length]; used by twist-bend elements; "
+        "GJ / EI must lie in 1e-6 .. 1e6",
+    )
+    twist_bend: Finite | None = Field(
+        None,
+        description="twist-bend coupling rigidity kT L_TB (Eq. 20) [energy x length]; needs GJ "
+        "and twist_bend^2 < EI GJ",
     )
 
     @model_validator(mode="after")
@@ -118,9 +158,9 @@ class Filament(_Frozen):
     """
 
     id: str = Field(min_length=1)
-    points: list[list[float]]
+    points: list[list[Finite]]
     n_elements: PositiveInt | None = None
-    element_size: PositiveFloat | None = None
+    element_size: PositiveFinite | None = None
     material: Material
 
     @field_validator("points")
@@ -136,6 +176,12 @@ class Filament(_Frozen):
             raise ValueError("every point needs the same number of coordinates, 2 or 3")
         if not all(math.isfinite(c) for p in pts for c in p):
             raise ValueError("point coordinates must be finite numbers")
+        big = max(abs(c) for p in pts for c in p)
+        if big > MAGNITUDE_RANGE[1]:
+            raise ValueError(
+                f"a point coordinate is {big:.3g}, beyond {MAGNITUDE_RANGE[1]:g}; rescale the "
+                "length unit (e.g. filament length L = 1)"
+            )
         for i in range(len(pts) - 1):
             seg = math.dist(pts[i], pts[i + 1])
             if seg <= 1e-12 * max(1.0, max(abs(c) for c in pts[i])):
@@ -221,8 +267,8 @@ class Prescribed(_NodeSupport):
     """Node displacement fixed to ``displacement`` (global frame); rotation free unless given."""
 
     type: Literal["prescribed"]
-    displacement: list[float]
-    rotation: float | None = None
+    displacement: list[Finite]
+    rotation: Finite | None = None
 
 
 Support = Annotated[Hinge | Clamp | Prescribed, Field(discriminator="type")]
@@ -233,7 +279,7 @@ class DistributedLoad(_Frozen):
 
     type: Literal["distributed"]
     filament: str
-    q: list[float]
+    q: list[Finite]
 
 
 class PointLoad(_Frozen):
@@ -242,8 +288,8 @@ class PointLoad(_Frozen):
     type: Literal["point"]
     filament: str
     at: NodeRef
-    force: list[float]
-    moment: float | None = None
+    force: list[Finite]
+    moment: Finite | None = None
 
 
 Load = Annotated[DistributedLoad | PointLoad, Field(discriminator="type")]
@@ -275,11 +321,11 @@ class SimpleShear(_Frozen):
     reference configuration (``start: reference``).
     """
 
-    gamma: float = 0.0
-    bottom: float | None = None
-    top: float | None = None
+    gamma: Finite = 0.0
+    bottom: Finite | None = None
+    top: Finite | None = None
     plate: Literal["clamp", "hinge"] = "clamp"
-    tolerance: PositiveFloat = 1e-6
+    tolerance: PositiveFinite = 1e-6
     start: Literal["affine", "reference"] = "affine"
 
     @model_validator(mode="after")
@@ -307,11 +353,17 @@ class ThermalBath(_Frozen):
         (Eq. 8).  ``consistent``: Gaussian nodal loads of covariance ``2 kT C / dt`` with C the
         assembled friction matrix, which satisfies fluctuation-dissipation exactly for the
         discrete model.
+
+    All values finite, ``kT``, ``xi`` and a nonzero ``xi_axial`` within :data:`MAGNITUDE_RANGE`.
     """
 
-    kT: PositiveFloat
-    xi: PositiveFloat
-    xi_axial: NonNegativeFloat = 0.0
+    kT: PositiveFinite = Field(description="thermal energy k_B T [energy], 1e-100 .. 1e100")
+    xi: PositiveFinite = Field(
+        description="transverse drag per unit length [force x time / length^2], 1e-100 .. 1e100"
+    )
+    xi_axial: NonNegativeFinite = Field(
+        0.0, description="axial drag per unit length; 0: fast axial motion; else 1e-100 .. 1e100"
+    )
     noise: Literal["element", "consistent"] = "element"
 
 
@@ -325,8 +377,8 @@ class ModelSpec(_Frozen):
     dimension: Literal[2, 3] = 2
     element: str = "beam2d"
     bath: ThermalBath | None = None
-    drag: PositiveFloat = Field(
-        1.0, description="transverse drag per unit length when no bath is given"
+    drag: PositiveFinite = Field(
+        1.0, description="transverse drag per unit length when no bath is given, 1e-100 .. 1e100"
     )
     filaments: list[Filament] = Field(min_length=1)
     supports: list[Support] = Field(default_factory=list)
@@ -387,6 +439,7 @@ class ModelSpec(_Frozen):
                         f"{where}: {item.type}.{key} has {len(vec)} components; a "
                         f"{self.dimension}D model needs {self.dimension}"
                     )
+        check_numeric_ranges(self)
         return self
 
 
@@ -400,7 +453,7 @@ class IntegratorSpec(BaseModel):
     model_config = ConfigDict(frozen=True, extra="allow")
 
     type: str = "euler-maruyama"
-    dt: PositiveFloat
+    dt: PositiveFinite
 
     @field_validator("type")
     @classmethod
@@ -437,8 +490,8 @@ class RunSpec(_Frozen):
         default without a bath).
     """
 
-    t_end: PositiveFloat
-    burn_in: NonNegativeFloat = 0.0
+    t_end: PositiveFinite
+    burn_in: NonNegativeFinite = 0.0
     sample_every: PositiveInt = 1
     ensemble: PositiveInt = 1
     seed: Annotated[int, Field(ge=0)] = 0
@@ -462,7 +515,13 @@ class ObservableSpec(_Frozen):
     name : str
         Registry name (``shear_force``, ``energy``, ...).
     filament : str, optional
-        Restrict the observable to this filament.
+        Restrict the observable to this filament.  Required in a scene with several filaments
+        for the observables that measure one filament (``midpoint_w2``,
+        ``midpoint_deflection``, ``end_to_end``; the error lists the ids); ``energy`` and
+        ``axial_force`` without it cover the whole model.  Note that on the linear
+        (inextensible, small-deflection) path ``end_to_end`` can exceed the filament length:
+        the ends keep their axial positions while the filament bends (a cantilever's tip
+        deflects without moving back), see :mod:`femld.observables`.
     estimator : {"plain", "zero-variance"}
         ``plain``: the observable itself.  ``zero-variance``: the observable plus a Stein
         control variate of zero mean under the Boltzmann distribution (same mean, far smaller
@@ -539,9 +598,14 @@ class Scene(_Frozen):
     def from_yaml(cls, source: str | Path) -> Scene:
         """Read a scene from a YAML (or JSON) file path or from YAML text."""
         text = _read_text(source)
-        data = yaml.safe_load(text)
+        name = str(source) if isinstance(source, Path) or text is not source else "scene text"
+        data = load_yaml(text, name)
         if not isinstance(data, dict):
-            raise SceneError("a scene file must be a mapping with at least a 'model' key")
+            what = "is empty" if data is None else f"holds the single value {str(data)[:40]!r}"
+            raise SceneError(
+                f"{name} {what}, not a mapping; a scene file is a mapping with at least a "
+                "'model' key (model:, integrator:, run:, observe:)"
+            )
         return cls.model_validate(data)
 
     def to_dict(self) -> dict[str, Any]:
@@ -562,6 +626,111 @@ class Scene(_Frozen):
         from .model import Model  # scene is the lowest layer; compile reaches up lazily
 
         return Model.from_spec(self.model)
+
+
+def load_yaml(text: str, name: str = "scene text") -> Any:
+    """``yaml.safe_load`` with syntax errors turned into a :class:`SceneError` naming the line,
+    the column and the usual fix."""
+    try:
+        return yaml.safe_load(text)
+    except yaml.YAMLError as e:
+        mark = getattr(e, "problem_mark", None)
+        where = f" at line {mark.line + 1}, column {mark.column + 1}" if mark is not None else ""
+        problem = getattr(e, "problem", None) or str(e).splitlines()[0]
+        ctx = getattr(e, "context", None) or ""
+        opened = getattr(e, "context_mark", None)
+        if "'\\t'" in problem:
+            fix = "YAML indents with spaces only: replace the tab character(s) with spaces"
+        elif "flow" in ctx and opened is not None:
+            bracket = "{" if "mapping" in ctx else "["
+            fix = (
+                f"the '{bracket}' opened at line {opened.line + 1}, column {opened.column + 1} "
+                f"is not closed where expected: close it, and separate its entries with ','"
+            )
+        elif "quoted" in ctx:
+            fix = "close the quoted string"
+        else:
+            fix = "check the indentation and the ':' after each key near that line"
+        detail = f"{problem} ({ctx})" if ctx else problem
+        raise SceneError(f"{name}: YAML syntax error{where}: {detail}; {fix}") from None
+
+
+def _fmt_range(r: tuple[float, float]) -> str:
+    return f"{r[0]:g} .. {r[1]:g}"
+
+
+def check_numeric_ranges(spec: ModelSpec) -> None:
+    """Raise ``ValueError`` naming the field when a material, bath or drag value, or one of the
+    dimensionless groups ``EI / (kT L)``, ``EA L^2 / EI`` and ``GJ / EI``, lies outside the
+    range where float64 still resolves the model (:data:`MAGNITUDE_RANGE`,
+    :data:`EI_KT_L_RANGE`, :data:`EA_L2_EI_RANGE`, :data:`GJ_EI_RANGE`)."""
+    lo, hi = MAGNITUDE_RANGE
+    units = "check the value and its units (reduced units kT = xi = L = 1 keep numbers near 1)"
+
+    def magnitude(where: str, v: float | None) -> None:
+        if v is not None and v != 0.0 and not lo <= abs(v) <= hi:
+            raise ValueError(f"{where} = {v:g} lies outside {_fmt_range(MAGNITUDE_RANGE)}; {units}")
+
+    bath = spec.bath
+    if bath is not None:
+        magnitude("bath.kT", bath.kT)
+        magnitude("bath.xi", bath.xi)
+        magnitude("bath.xi_axial", bath.xi_axial)
+    else:
+        magnitude("drag", spec.drag)
+    for i, f in enumerate(spec.filaments):
+        m = f.material
+        where = f"filaments[{i}] ({f.id!r}).material"
+        L = sum(f.segment_lengths())
+        if bath is not None:
+            g = m.EI / (bath.kT * L)
+            if not EI_KT_L_RANGE[0] <= g <= EI_KT_L_RANGE[1]:
+                raise ValueError(
+                    f"{where}.EI = {m.EI:g} gives EI / (kT L) = {g:.3g} (kT = {bath.kT:g}, "
+                    f"L = {L:g}), outside {_fmt_range(EI_KT_L_RANGE)}: "
+                    + (
+                        "the thermal deflections would be below 1e-5 L, which float64 cannot "
+                        "resolve next to the coordinates"
+                        if g > EI_KT_L_RANGE[1]
+                        else "the thermal deflections would exceed the filament length by "
+                        "orders of magnitude"
+                    )
+                    + f"; {units}, EI / (kT L) being the persistence length over L"
+                )
+        for key in ("EI", "EA", "GJ", "twist_bend"):
+            magnitude(f"{where}.{key}", getattr(m, key))
+        if m.EA is not None:
+            g = m.EA * L**2 / m.EI
+            if not EA_L2_EI_RANGE[0] <= g <= EA_L2_EI_RANGE[1]:
+                raise ValueError(
+                    f"{where}.EA = {m.EA:g} gives EA L^2 / EI = {g:.3g} (L = {L:g}), outside "
+                    f"{_fmt_range(EA_L2_EI_RANGE)}: "
+                    + (
+                        "the stiffness matrix would be too ill-conditioned for float64 "
+                        "(drop EA for an inextensible filament)"
+                        if g > EA_L2_EI_RANGE[1]
+                        else "no slender rod is softer in stretching than in bending"
+                    )
+                    + f"; {units}"
+                )
+        if m.GJ is not None:
+            g = m.GJ / m.EI
+            if not GJ_EI_RANGE[0] <= g <= GJ_EI_RANGE[1]:
+                raise ValueError(
+                    f"{where}.GJ = {m.GJ:g} gives GJ / EI = {g:.3g}, outside "
+                    f"{_fmt_range(GJ_EI_RANGE)}; {units}"
+                )
+    vectors = [(f"supports[{i}].displacement", s_) for i, s_ in enumerate(spec.supports)]
+    vectors += [(f"loads[{i}]", ld) for i, ld in enumerate(spec.loads)]
+    for where, item in vectors:
+        for key in ("displacement", "q", "force", "moment", "rotation"):
+            v = getattr(item, key, None)
+            comps = [] if v is None else (v if isinstance(v, list) else [v])
+            big = max((abs(c) for c in comps), default=0.0)
+            if big > hi:
+                raise ValueError(
+                    f"{where.split('.')[0]}.{key} has a component {big:g} beyond {hi:g}; {units}"
+                )
 
 
 def _read_text(source: str | Path) -> str:

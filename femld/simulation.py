@@ -11,11 +11,21 @@ honest standard errors:
   than the correlation time; the summary says which method was used).
 
 A run whose state goes non-finite stops with :class:`NonFiniteError` naming the step, time and
-DOF; the samples recorded until then stay available on the exception (``err.result``).
+DOF; the samples recorded until then stay available on the exception (``err.result``).  An
+interrupt (``KeyboardInterrupt``; the command line also turns ``SIGTERM`` into one, see
+:class:`Terminated`) stops the run with :class:`Interrupted`, which carries the result so far
+the same way.
+
+Before anything is allocated the run is checked against the memory available
+(:func:`femld.resources.check_run_memory`), and with a bath its length is compared with the
+slowest relaxation time ``tau_1`` (:func:`femld.timestep.slowest_relaxation_time`): a run shorter
+than :attr:`Simulation.MIN_RUN_TAU` ``tau_1``, or one that starts from the reference state with a
+burn-in shorter than ``tau_1``, gets a line in :attr:`Simulation.warnings`.
 """
 
 from __future__ import annotations
 
+import signal
 import sys
 import time
 from dataclasses import dataclass, field
@@ -29,7 +39,16 @@ from .observables import compile_observables, evaluate
 from .reporters.base import Snapshot
 from .scene import ObservableSpec, RunSpec
 
-__all__ = ["Simulation", "Result", "NonFiniteError", "BoundsError", "summarize"]
+__all__ = [
+    "Simulation",
+    "Result",
+    "NonFiniteError",
+    "BoundsError",
+    "Interrupted",
+    "Terminated",
+    "summarize",
+    "time_scale_warnings",
+]
 
 
 class NonFiniteError(FloatingPointError):
@@ -43,6 +62,26 @@ class NonFiniteError(FloatingPointError):
 class BoundsError(NonFiniteError):
     """The state left a physical bound (energy, displacement); ``result`` holds what was
     recorded before."""
+
+
+class Terminated(KeyboardInterrupt):
+    """``SIGTERM`` turned into an exception (``femld.cli`` installs the handler), so a
+    terminated run stops like an interrupted one."""
+
+    signum = signal.SIGTERM
+
+
+class Interrupted(KeyboardInterrupt):
+    """The run was interrupted (``SIGINT``, or ``SIGTERM`` as :class:`Terminated`); ``result``
+    holds the samples recorded until then and ``signum`` the signal."""
+
+    def __init__(self, message: str, result: Result, signum: int = signal.SIGINT):
+        super().__init__(message)
+        self.result = result
+        self.signum = int(signum)
+
+    def __str__(self) -> str:
+        return str(self.args[0])
 
 
 @dataclass
@@ -106,6 +145,34 @@ def summarize(times, samples, burn_in: float) -> dict[str, dict[str, Any]]:
     return out
 
 
+def time_scale_warnings(model, run: RunSpec, tau_1: float | None, min_tau: float = 2.0):
+    """Cautions about a thermal run, or its burn-in, short against the slowest relaxation time
+    ``tau_1``: ``run.t_end < min_tau tau_1``, and a reference start with ``burn_in < tau_1``."""
+    if tau_1 is None or model.bath is None:
+        return []
+    start = run.start or "equilibrium"
+    out = []
+    where = f"the slowest relaxation time tau_1 = {tau_1:.3g}"
+    if run.t_end < min_tau * tau_1:
+        exact = start == "equilibrium" and model.linear
+        out.append(
+            f"run.t_end = {run.t_end:.3g} is {run.t_end / tau_1:.3g} tau_1 ({where}): the "
+            f"slowest mode hardly moves in a run shorter than {min_tau:g} tau_1, so the "
+            "averages are those of the starting states"
+            + (" (exact draws here)" if exact else ", with their bias")
+            + " and each member adds less than one independent sample; lengthen run.t_end to "
+            "several tau_1, or check the material and drag values"
+        )
+    if start == "reference" and run.burn_in < tau_1:
+        out.append(
+            f"run.burn_in = {run.burn_in:.3g} is {run.burn_in / tau_1:.3g} tau_1 ({where}) and "
+            "the run starts from the reference state: the samples of the first tau_1 are out of "
+            "equilibrium and bias the averages; set run.burn_in to a few tau_1, or use "
+            "run.start: equilibrium"
+        )
+    return out
+
+
 class _Progress:
     def __init__(self, total: int, enabled: bool):
         self.total = max(total, 1)
@@ -155,6 +222,8 @@ class Simulation:
     #: solves of small models are far cheaper than the threads' start-up and contention
     #: (measured 1.7 ms against 12 ms per implicit step of a 309-DOF network on 2 cores)
     SINGLE_THREAD_MAX_DOFS = 4000
+    #: a thermal run shorter than this many slowest relaxation times gets a warning
+    MIN_RUN_TAU = 2.0
 
     def __init__(
         self,
@@ -183,6 +252,28 @@ class Simulation:
         self.n_steps = max(1, int(round(run.t_end / integrator.dt)))
         #: how the run starts (``summary["start"]``): run.start or its default
         self.start = run.start or ("equilibrium" if model.bath is not None else "reference")
+        from .resources import check_run_memory
+
+        check_run_memory(model, integrator, run, len(self.observables))
+        #: slowest relaxation time of the model at its start (thermal runs; None if unknown)
+        self.tau_1 = None
+        if model.bath is not None:
+            self.warnings += self._time_scale_warnings()
+
+    def _time_scale_warnings(self) -> list[str]:
+        from .timestep import slowest_relaxation_time
+
+        self.tau_1 = slowest_relaxation_time(self.model)
+        return time_scale_warnings(self.model, self.run_spec, self.tau_1, self.MIN_RUN_TAU)
+
+    def _n_used(self, times) -> int:
+        return int(np.count_nonzero(np.asarray(times) >= self.run_spec.burn_in))
+
+    def _kept(self, times) -> str:
+        """``"samples recorded before that: 12 kept, 8 of them after run.burn_in ..."``."""
+        n, used = len(times), self._n_used(times)
+        after = "" if used == n else f", {used} of them after run.burn_in (the averages use those)"
+        return f"samples recorded before that: {n} kept{after}"
 
     def initial_state(self, q0=None) -> State:
         """State at ``t = 0``: ``q0`` when given, else what ``run.start`` asks for
@@ -214,10 +305,14 @@ class Simulation:
         t0 = time.perf_counter()
 
         def result(st: State) -> Result:
+            n = min(len(times), len(steps))  # an interrupt may land inside gather()
             r = Result(
-                times=np.asarray(times),
-                steps=np.asarray(steps, dtype=np.int64),
-                samples={k: np.asarray(v).reshape(len(times), -1) for k, v in samples.items()},
+                times=np.asarray(times[:n]),
+                steps=np.asarray(steps[:n], dtype=np.int64),
+                samples={
+                    k: np.asarray(v[:n], float).reshape(n, st.q.shape[0])
+                    for k, v in samples.items()
+                },
                 state=st,
             )
             r.summary = self._summary(r, time.perf_counter() - t0)
@@ -256,20 +351,48 @@ class Simulation:
                 target = min(nxt_sample, self.n_steps, state.step + self.CHECK_EVERY)
                 for r in reps:
                     target = min(target, r.next_step(state.step, self.n_steps))
-                new = integ.advance(state, target - state.step)
+                try:
+                    # a diverging step overflows on its way to inf/NaN: the check below names
+                    # it, so numpy's warnings would only repeat it (and hide the message)
+                    with np.errstate(all="ignore"):
+                        new = integ.advance(state, target - state.step)
+                except ValueError as e:
+                    if "infs or NaNs" not in str(e):
+                        raise
+                    raise NonFiniteError(
+                        f"the state became non-finite between step {state.step} "
+                        f"(t = {state.t:.6g}) and step {target} (a solve refused it: {e}); "
+                        f"{self._kept(times)}",
+                        result(state),
+                    ) from None
                 if not np.all(np.isfinite(new.q)):
                     bad = np.argwhere(~np.isfinite(new.q))[0]
                     raise NonFiniteError(
                         f"the state became non-finite between step {state.step} "
                         f"(t = {state.t:.6g}) and step {new.step} (t = {new.t:.6g}), ensemble "
-                        f"member {bad[0]}, {model.describe_dof(int(bad[1]))}; {len(times)} "
-                        "samples recorded before that are kept",
+                        f"member {bad[0]}, {model.describe_dof(int(bad[1]))}; "
+                        f"{self._kept(times)}",
                         result(state),
                     )
-                self._check_bounds(state, new, len(times), result)
+                self._check_bounds(state, new, times, result)
                 state = new
                 gather(state)
                 bar.update(state.step)
+        except KeyboardInterrupt as e:
+            if isinstance(e, Interrupted):
+                error = e
+                raise
+            signum = int(getattr(e, "signum", signal.SIGINT))
+            name = signal.Signals(signum).name
+            used = self._n_used(times)
+            error = Interrupted(
+                f"interrupted ({name}) at step {state.step} of {self.n_steps} "
+                f"(t = {state.t:.6g}); {len(times)} samples recorded"
+                + (f", {used} of them after run.burn_in" if used != len(times) else ""),
+                result(state),
+                signum,
+            )
+            raise error from None
         except BaseException as e:
             error = e
             raise
@@ -291,7 +414,7 @@ class Simulation:
             E0 = float(np.max(total_energy(model, state.q)))
             self._E_bound = E0 + self.ENERGY_BOUND_KT * model.n_red * float(model.bath.kT)
 
-    def _check_bounds(self, old: State, new: State, n_kept: int, result) -> None:
+    def _check_bounds(self, old: State, new: State, times, result) -> None:
         """Stop a run whose state left its physical bounds: energy above the starting energy
         plus :attr:`ENERGY_BOUND_KT` ``n_dof kT`` (thermal runs; a thermal excursion that far
         has probability ``< exp(-ENERGY_BOUND_KT n_dof)``), or a displacement larger than
@@ -339,8 +462,7 @@ class Simulation:
         raise BoundsError(
             f"the state left its physical bounds between step {old.step} (t = {old.t:.6g}) and "
             f"step {new.step} (t = {new.t:.6g}), ensemble member {b}: {text}; the integrator or "
-            f"its time step is unstable for this model; {n_kept} samples recorded before that "
-            "are kept",
+            f"its time step is unstable for this model; {self._kept(times)}",
             result(old),
         )
 

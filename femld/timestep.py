@@ -28,7 +28,13 @@ from dataclasses import dataclass
 import numpy as np
 import scipy.linalg as sla
 
-__all__ = ["TimeScales", "time_scales", "recommend_dt", "linearised_pencil"]
+__all__ = [
+    "TimeScales",
+    "time_scales",
+    "recommend_dt",
+    "linearised_pencil",
+    "slowest_relaxation_time",
+]
 
 
 @dataclass(frozen=True)
@@ -80,6 +86,50 @@ def time_scales(model) -> TimeScales:
     pos = lam[lam > 0]
     lmin = float(pos.min()) if len(pos) else float("nan")
     return TimeScales(tau_1=1.0 / lmin, lambda_min=lmin, lambda_max=float(lam.max()))
+
+
+def slowest_relaxation_time(model, dense_max: int = 3000) -> float | None:
+    """``tau_1 = 1 / lambda_min`` of the pencil of :func:`linearised_pencil`, cheaply.
+
+    One sparse shift-invert Lanczos solve at ``sigma = 0`` (the drag-free axial DOFs of an
+    extensible model keep zero rows in ``C``, which condenses them out exactly as the Schur
+    complement does); the dense :func:`time_scales` is the fallback up to ``dense_max`` DOFs.
+    None when no positive rate is found (a model that is unstable at its start).
+    """
+    import scipy.sparse.linalg as spla
+
+    from .assembly import ForceEvaluator, tangent_stiffness
+
+    n = model.n_red
+    with np.errstate(all="ignore"):
+        try:
+            if n <= 50:
+                raise ValueError("small model: dense")
+            if model.linear:
+                K = model.K.tocsc()
+            else:
+                q0 = np.zeros((1, n))
+                fast = model.fast_axial
+                if len(fast):
+                    K0 = tangent_stiffness(model, q0[0]).tocsc()
+                    r = ForceEvaluator(model).residual(q0)[0, fast]
+                    q0[0, fast] = spla.spsolve(K0[fast][:, fast], r)
+                K = tangent_stiffness(model, q0[0]).tocsc()
+            lam = spla.eigsh(
+                K, k=1, M=model.C.tocsc(), sigma=0.0, which="LA", return_eigenvectors=False
+            )
+            lmin = float(lam[0])
+            if np.isfinite(lmin) and lmin > 0:
+                return 1.0 / lmin
+        except Exception:  # singular or not converged: the dense path decides
+            pass
+        if n > dense_max:
+            return None
+        try:
+            tau = time_scales(model).tau_1
+        except Exception:  # the dense eigensolver failed too
+            return None
+    return tau if np.isfinite(tau) and tau > 0 else None
 
 
 def recommend_dt(

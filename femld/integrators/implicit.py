@@ -292,12 +292,23 @@ class Implicit(Integrator):
         return q
 
     def _advance_nonlinear(self, state: State, n: int) -> State:
+        # a diverging step overflows on its way to inf/NaN; the caller names the step (the
+        # simulation checks the state), so numpy's warnings are silenced here
+        with np.errstate(all="ignore"):
+            return self._advance_nonlinear_steps(state, n)
+
+    def _advance_nonlinear_steps(self, state: State, n: int) -> State:
         q, rng = state.q, state.rng
         B = q.shape[0]
         w, rw = self._w, self._rhs_w
         for k in range(n):
             step = state.step + k
             rhs = self._fe.residual(q) * rw
+            if not np.isfinite(rhs).all():
+                # the force overflowed at a finite but runaway state: the step would give NaN
+                # there, and the solves below refuse non-finite input; stop at that step
+                q = np.where(np.isfinite(rhs), q + 0.0 * rhs, np.nan)
+                return State(q=q, t=(step + 1) * self.dt, step=step + 1, rng=rng)
             if self.noisy:
                 z = rng.standard_normal((B, self.n_random))
                 rhs += z @ self._Sd.T if self.dense else (self._Sd @ z.T).T
@@ -319,4 +330,8 @@ class Implicit(Integrator):
             q = q + dq
             if self._Pfast is not None or self._fast_lu is not None:
                 q = self._project_fast(q)
+            if not np.isfinite(q).all():
+                # stop at the step that diverged: the next factorisation would refuse the
+                # non-finite tangent, and the caller reports this state
+                return State(q=q, t=(step + 1) * self.dt, step=step + 1, rng=rng)
         return State(q=q, t=(state.step + n) * self.dt, step=state.step + n, rng=rng)

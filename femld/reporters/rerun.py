@@ -31,7 +31,9 @@ Snapshots are buffered and sent in batches with one chunk per entity (columnar, 
 ``flush_seconds`` of wall time passed since the last one, so a run that is killed outright leaves
 every batch sent before.  ``SIGTERM`` (default action) is turned into ``SystemExit(143)`` while
 the reporter is open in the main thread, so a terminated run closes its recording like an
-interrupted one (``SIGINT``): everything reported is written and the file gets its footer.
+interrupted one (``SIGINT``): everything reported is written and the file gets its footer.  A
+handler installed before is left alone: ``femld``'s command line installs one that raises
+:class:`femld.simulation.Terminated`, which closes the recording the same way.
 """
 
 from __future__ import annotations

@@ -49,10 +49,9 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Literal
 
-import yaml
 from pydantic import BaseModel, ConfigDict, Field, PositiveInt, ValidationError
 
-from ..scene import Scene, SceneError
+from ..scene import Scene, SceneError, load_yaml
 
 __all__ = [
     "FOLD_MAX_WIDTH",
@@ -164,15 +163,13 @@ def _read_spec(spec_or_path, base_dir: Path | None) -> tuple[dict[str, Any], Pat
     if isinstance(spec_or_path, dict):
         return dict(spec_or_path), base_dir or Path.cwd(), "<inline>"
     if isinstance(spec_or_path, str) and "\n" in spec_or_path:
-        data, where, source = yaml.safe_load(spec_or_path), base_dir or Path.cwd(), "<text>"
+        data = load_yaml(spec_or_path, "sweep text")
+        where, source = base_dir or Path.cwd(), "<text>"
     else:
         p = Path(spec_or_path)
         if not p.is_file():
             raise SceneError(f"sweep file {str(p)!r} does not exist")
-        try:
-            data = yaml.safe_load(p.read_text())
-        except yaml.YAMLError as e:
-            raise SceneError(f"sweep file {str(p)!r} is not valid YAML: {e}") from None
+        data = load_yaml(p.read_text(), f"sweep file {str(p)!r}")
         where, source = p.resolve().parent, str(p)
     if not isinstance(data, dict):
         raise SceneError(
