@@ -95,14 +95,63 @@ def paper_scene(
     seed: int = 0,
     burn_in_fraction: float = 0.25,
     sample_every: int = 2,
+    integrator: str | None = None,
+    theta: float | None = None,
 ) -> Scene:
-    """A thermal run of ``network`` for the paper's ``t*`` (default 8) with the implicit
-    integrator (``theta = 1``, every member linearised at every step)."""
+    r"""A run of ``network`` for the paper's ``t*`` (default 8): thermal sampling with a
+    bath, relaxation dynamics without.
+
+    The run lasts ``t_end = t* xi L^4 / (pi^4 EI)`` (``EI`` the smallest bending rigidity of the
+    network) in ``steps`` steps, ``dt = t_end / steps`` (the paper's ``dt = 2.05e-6`` for
+    ``EI = 100`` and the defaults), with ``ensemble`` independent members, the first
+    ``burn_in_fraction`` of the run discarded and a sample every ``sample_every`` steps.
+
+    Parameters
+    ----------
+    integrator : {"metropolis", "implicit"}, optional
+        Default ``metropolis`` for a network with a bath, ``implicit`` (relaxation dynamics)
+        for one without.  ``metropolis`` samples the Boltzmann distribution ``exp(-U_eff / kT)``
+        exactly at any ``dt``, so thermal averages carry no time-step bias and the
+        zero-variance estimator is valid; the scene then observes ``shear_force`` and
+        ``shear_stress`` both plainly and with ``estimator: zero-variance`` (keys
+        ``shear_force:zv``, ``shear_stress:zv``).  ``implicit`` (every member linearised at every
+        step) is faster per step but its stationary distribution on a nonlinear network
+        carries the time-step error of the linearised step; its scene observes the plain keys
+        only, the zero-variance means being shifted by that bias.  The Metropolis acceptance
+        depends on the material at the paper ``dt``: 0.3-0.4 for ``ATP-120nm``
+        (``dt = 2.05e-6``), about zero for ``ATP-1.2um`` (``dt = 2.05e-5``; measured 0.03 at
+        ``1.3e-6``, 0.53 at ``2e-8``, on a material with ``EI`` ten times smaller and ``EA``
+        ten times larger), so that material needs ``steps`` raised about a
+        thousandfold for an exact run;
+        :func:`~femld.networks.shear.strain_sweep` warns about levels that hardly move.
+    theta : float, optional
+        Implicitness of the step.  Default ``1`` (the stiff modes decorrelate in one step);
+        for ``metropolis`` on a network with more slow DOFs than the dense proposal handles
+        (:attr:`femld.integrators.metropolis.Metropolis.DENSE_MAX`, the paper network has
+        about 300) the default is ``1/2``, the only proposal formed sparsely.
+    """
+    from .. import registry
+    from ..scene import ObservableSpec
+
     EI = min(f.material.EI for f in network.filaments)
     t_end = time_from_tstar(tstar, EI)
+    if integrator is None:  # the exact sampler needs a temperature
+        integrator = "metropolis" if network.bath is not None else "implicit"
+    cls = registry.integrators.get(integrator)
+    if theta is None:
+        theta = 1.0
+        if integrator == "metropolis" and network.bath is not None:
+            from ..model import Model
+
+            model = Model.from_spec(network)
+            if model.n_red - len(model.fast_axial) > cls.DENSE_MAX:
+                theta = 0.5
+    observe = [ObservableSpec(name="shear_force"), ObservableSpec(name="shear_stress")]
+    if getattr(cls, "exact_equilibrium", False):
+        observe += [ObservableSpec(name=o.name, estimator="zero-variance") for o in observe]
     return Scene(
         model=network,
-        integrator=IntegratorSpec(type="implicit", dt=t_end / steps, theta=1.0),
+        integrator=IntegratorSpec(type=integrator, dt=t_end / steps, theta=float(theta)),
         run=RunSpec(
             t_end=t_end,
             burn_in=burn_in_fraction * t_end,
@@ -110,5 +159,5 @@ def paper_scene(
             seed=seed,
             sample_every=sample_every,
         ),
-        observe=["shear_force", "shear_stress"],
+        observe=observe,
     )

@@ -2,8 +2,9 @@ r"""Simple shear of filament networks: linear modulus, strain sweeps, regime tra
 
 The protocol (scene key ``model.shear``, :class:`femld.scene.SimpleShear`): nodes on the
 bottom edge clamped, nodes on the top edge attached to a rigid plate displaced by
-``Delta = gamma H`` along x, lateral sides free.  Each strain level starts from the affinely
-sheared network, as in the source paper.
+``Delta = gamma H`` along x, lateral sides free.  The source paper starts each strain level
+from the affinely sheared network; :func:`strain_sweep` draws its thermal runs from the
+equilibrium at each strain by default (``start``).
 
 Quantities (units of the scene; reduced units ``kT = xi = L = 1`` in the examples):
 
@@ -17,7 +18,14 @@ Quantities (units of the scene; reduced units ``kT = xi = L = 1`` in the example
 
 :func:`strain_sweep` runs every strain level with thermal noise (the scene's bath and
 integrator) and without (static Newton equilibrium with continuation from the previous level)
-and returns a :class:`ShearTable` (``gamma, tau, tau_sem, afn, tau_athermal, afn_athermal``).
+and returns a :class:`ShearTable` (``gamma, tau, tau_sem, afn, tau_athermal, afn_athermal``,
+the ratios to ``G0``, and ``tau_zv, tau_zv_sem, acceptance``).  Thermal levels run with an
+exact sampler (``integrator: metropolis``, the default of :func:`femld.networks.paper_scene`)
+also give the zero-variance estimate ``tau_zv`` of the same average: the plate force plus a
+Stein control variate of zero mean under ``exp(-U_eff / kT)``, which removes the harmonic part
+of its thermal fluctuation (:class:`femld.estimators.ZeroVariance`), so ``tau_zv_sem`` is one to
+two orders of magnitude below ``tau_sem``.  With a biased integrator (``implicit`` on a network)
+the ``tau_zv`` columns are NaN and the table's ``meta["warnings"]`` says why.
 """
 
 from __future__ import annotations
@@ -31,10 +39,13 @@ from dataclasses import asdict, dataclass, field
 from typing import Any
 
 import numpy as np
+import scipy.sparse as sp
 import scipy.sparse.linalg as spla
 
+from .. import registry
+from ..estimators import AthermalExpansion, ZeroVariance
 from ..model import Model, ModelError
-from ..observables import nonaffinity, plate_force
+from ..observables import BoundObservable, nonaffinity, plate_force
 from ..reporters.base import Reporter
 from ..scene import ModelSpec, Scene, SimpleShear
 
@@ -174,36 +185,104 @@ class _MeanDisplacement(Reporter):
         return self.total / max(self.count, 1)
 
 
-def _thermal_level(scene, model, i, q0, refine, progress):
-    """One thermal level at ``dt / 4**refine``; ``(None, None, dt)`` when it diverged."""
+#: summary key of the zero-variance plate force of a thermal level
+ZV_KEY = "shear_force:zv"
+#: a Metropolis-adjusted level accepting fewer moves than this is named in the warnings: its
+#: members hardly leave their starting draws (at 0.1 a 400-step run moves each member ~40
+#: times), so its averages are mostly those of the start
+LOW_ACCEPTANCE = 0.1
+
+
+class _ExpansionAt(AthermalExpansion):
+    """:class:`~femld.estimators.AthermalExpansion` about a given equilibrium ``q0``.
+
+    The sweep already holds the stable athermal equilibrium of every level (continuation from
+    the previous level, saddles left for the lower minimum).  The expansion's own Newton solve
+    starts from :meth:`Model.initial_q` (the affine start) instead, which at large strain does
+    not converge (the paper network at ``gamma = 0.5``: 50 iterations, 7.5 s, then an error) or
+    may stop at a saddle; expanding about the continuation solution avoids both.  Same
+    attributes and checks (singular tangent refused) as the parent.
+    """
+
+    def __init__(self, model, q0: np.ndarray, key: str):
+        from ..assembly import ForceEvaluator, tangent_stiffness
+
+        self.model = model
+        self.q0 = np.asarray(q0, float)
+        K = model.K if model.linear else tangent_stiffness(model, self.q0)
+        self.K = sp.csc_matrix(K)
+        self.fast = np.asarray(model.fast_axial, dtype=np.int64)
+        self._lu = self._factorise(key)
+        self._forces = None if model.linear else ForceEvaluator(model)
+
+
+def _zero_variance_force(model, q0: np.ndarray) -> BoundObservable:
+    r"""The plate force with its Stein control variate, ``F~ = F + r(q) . y``, expanded about
+    the athermal equilibrium ``q0`` of the level (:class:`~femld.estimators.ZeroVariance`);
+    raises :class:`ModelError` where the tangent there is singular."""
+    obs = registry.observables.get("shear_force")
+    control = ZeroVariance(
+        _ExpansionAt(model, q0, ZV_KEY),
+        lambda x: obs.fn(model, x, None),
+        None if obs.grad is None else (lambda q: obs.grad(model, q, None)),
+        key=ZV_KEY,
+    )
+    return BoundObservable(ZV_KEY, obs, None, control)
+
+
+def _thermal_level(scene, model, i, q_eq, start, refine, progress, extra=()):
+    """One thermal level at ``dt / 4**refine``.
+
+    Returns ``(result, mean displacement, dt, start)``; result and mean are None when the run
+    diverged (non-finite state, state out of its physical bounds, or a mean displacement more
+    than ten box heights away).  ``start`` is ``equilibrium`` (every member drawn from the
+    equilibrium about ``q_eq``) or ``reference`` (:meth:`Model.initial_q`); ``extra`` are bound
+    observables sampled besides the plate force.
+    """
     from ..api import build_integrator
     from ..simulation import Simulation
+    from ..start import initial_states
     from ..static import ConvergenceError
 
     factor = 4**refine
     ispec = scene.integrator.model_copy(update={"dt": scene.integrator.dt / factor})
     run = scene.run
     level_run = run.model_copy(
-        update={"seed": run.seed + i, "sample_every": run.sample_every * factor}
+        update={"seed": run.seed + i, "sample_every": run.sample_every * factor, "start": start}
     )
     integ = build_integrator(model, ispec)
     mean = _MeanDisplacement(level_run.sample_every, run.burn_in)
     sim = Simulation(model, integ, level_run, ["shear_force"], progress=progress, reporters=[mean])
+    sim.observables.extend(extra)
+    state = None
+    if start == "equilibrium":
+        # run.start: equilibrium's draw, but about the sweep's continuation equilibrium: the
+        # Simulation's own Newton solve from the affine start fails at large strain
+        state = sim.initial_state(initial_states(model, level_run, q_eq))
+        sim.start = "equilibrium"
     try:
-        res = sim.run(None if q0 is None else sim.initial_state(q0))
+        res = sim.run(state)
     except (FloatingPointError, ConvergenceError):
-        # NonFiniteError is a FloatingPointError; ConvergenceError: the fast-DOF equilibrium
-        # inside a step that has run away
-        return None, None, ispec.dt
+        # FloatingPointError covers NonFiniteError and its BoundsError (the state left its
+        # physical bounds); ConvergenceError: the fast-DOF equilibrium inside a step that has
+        # run away
+        return None, None, ispec.dt, sim.start
     bound = 10.0 * model.shear.height
     if not np.all(np.isfinite(mean.mean)) or np.abs(mean.mean).max() > bound:
-        return None, None, ispec.dt
-    return res, mean, ispec.dt
+        return None, None, ispec.dt, sim.start
+    return res, mean, ispec.dt, res.summary["start"]
 
 
 @dataclass
 class ShearPoint:
-    """One strain level of a sweep (NaN where a column was not computed)."""
+    """One strain level of a sweep (NaN where a column was not computed).
+
+    ``tau, tau_sem`` are the plain thermal average of the plate stress and its standard error,
+    ``tau_zv, tau_zv_sem`` the zero-variance estimate of the same average (NaN unless the
+    level's integrator samples the Boltzmann distribution exactly), ``acceptance`` the
+    fraction of accepted moves of a Metropolis-adjusted integrator, ``start`` how the thermal
+    runs started (the run summary's ``start``) and ``dt`` the step that was used.
+    """
 
     gamma: float
     tau: float = float("nan")
@@ -211,16 +290,29 @@ class ShearPoint:
     afn: float = float("nan")
     tau_athermal: float = float("nan")
     afn_athermal: float = float("nan")
+    tau_zv: float = float("nan")
+    tau_zv_sem: float = float("nan")
+    acceptance: float = float("nan")
     force: float = float("nan")
     force_sem: float = float("nan")
+    force_zv: float = float("nan")
+    force_zv_sem: float = float("nan")
     n_samples: int = 0
     wall_s: float = 0.0
     dt: float = float("nan")
+    start: str | None = None
 
 
 @dataclass
 class ShearTable:
-    """Result of :func:`strain_sweep`; ``G0`` from the linear response, ``H`` the height."""
+    """Result of :func:`strain_sweep`; ``G0`` from the linear response, ``H`` the height.
+
+    ``meta`` holds the run settings, ``start`` (how the thermal runs started), ``estimator``
+    (``zero-variance`` when the ``tau_zv`` column was computed, else ``plain``) and
+    ``warnings`` (one line each: a zero-variance column left out because the integrator is
+    biased, levels where it could not be formed, levels whose acceptance is below
+    :data:`LOW_ACCEPTANCE`, levels that diverged at every step).
+    """
 
     points: list[ShearPoint]
     G0: float
@@ -236,17 +328,30 @@ class ShearTable:
         "afn_athermal",
         "tau_over_G0",
         "tau_athermal_over_G0",
+        "tau_zv",
+        "tau_zv_sem",
+        "tau_zv_over_G0",
+        "acceptance",
     )
 
     def column(self, name: str) -> np.ndarray:
-        if name == "tau_over_G0":
-            return self.column("tau") / self.G0
-        if name == "tau_athermal_over_G0":
-            return self.column("tau_athermal") / self.G0
+        if name.endswith("_over_G0"):
+            return self.column(name.removesuffix("_over_G0")) / self.G0
         return np.array([getattr(p, name) for p in self.points], float)
 
+    def best(self) -> tuple[np.ndarray, np.ndarray]:
+        """Thermal ``(tau, sem)`` per level: the zero-variance estimate where there is one,
+        the plain average elsewhere."""
+        zv, zv_sem = self.column("tau_zv"), self.column("tau_zv_sem")
+        has = np.isfinite(zv)
+        return (
+            np.where(has, zv, self.column("tau")),
+            np.where(has, zv_sem, self.column("tau_sem")),
+        )
+
     def rows(self) -> list[dict[str, float]]:
-        return [{c: float(self.column(c)[i]) for c in self.COLUMNS} for i in range(len(self))]
+        cols = {c: self.column(c) for c in self.COLUMNS}
+        return [{c: float(v[i]) for c, v in cols.items()} for i in range(len(self))]
 
     def __len__(self) -> int:
         return len(self.points)
@@ -267,6 +372,7 @@ class ShearTable:
                 "columns": list(self.COLUMNS),
                 "rows": self.rows(),
                 "points": [asdict(p) for p in self.points],
+                "start": self.meta.get("start"),
                 "meta": self.meta,
             },
             indent=2,
@@ -276,15 +382,33 @@ class ShearTable:
     def format(self) -> str:
         lines = [
             f"G0 = {self.G0:.6g} (linear, zero temperature), H = {self.H:g}",
-            f"{'gamma':>10} {'tau/G0':>11} {'sem/G0':>10} {'Afn':>9} {'athermal/G0':>12} "
-            f"{'Afn_ath':>9}",
+            f"{'gamma':>10} {'tau/G0':>11} {'sem/G0':>10} {'zv/G0':>11} {'zv sem/G0':>10} "
+            f"{'Afn':>9} {'athermal/G0':>12} {'Afn_ath':>9} {'accept':>6}",
         ]
+        G0 = self.G0
         for p in self.points:
             lines.append(
-                f"{p.gamma:10.4g} {p.tau / self.G0:11.4g} {p.tau_sem / self.G0:10.3g} "
-                f"{p.afn:9.4g} {p.tau_athermal / self.G0:12.5g} {p.afn_athermal:9.4g}"
+                f"{p.gamma:10.4g} {p.tau / G0:11.4g} {p.tau_sem / G0:10.3g} "
+                f"{p.tau_zv / G0:11.5g} {p.tau_zv_sem / G0:10.3g} {p.afn:9.4g} "
+                f"{p.tau_athermal / G0:12.5g} {p.afn_athermal:9.4g} {p.acceptance:6.2f}"
             )
         return "\n".join(lines)
+
+
+def _resolve_start(scene: Scene, start: str | None, thermal: bool) -> str | None:
+    """``equilibrium`` or ``reference`` for the thermal levels (None without them)."""
+    if not thermal:
+        return None
+    if start is None:
+        start = scene.run.start or ("equilibrium" if scene.model.bath is not None else "reference")
+    start = "reference" if start == "affine" else start
+    if start not in ("equilibrium", "reference"):
+        raise ModelError(
+            f"start = {start!r}: the thermal levels start from 'equilibrium' (a draw from the "
+            "equilibrium at each strain) or 'reference' (alias 'affine': Model.initial_q, the "
+            "affinely sheared network of a model.shear: {start: affine} scene); use one of those"
+        )
+    return start
 
 
 def strain_sweep(
@@ -293,11 +417,12 @@ def strain_sweep(
     *,
     thermal: bool = True,
     athermal: bool = True,
-    start: str = "equilibrium",
+    start: str | None = None,
+    zero_variance: bool = True,
     max_refinements: int = 2,
     progress: bool = False,
 ) -> ShearTable:
-    """Shear stress and non-affinity over a list of strains, with and without noise.
+    r"""Shear stress and non-affinity over a list of strains, with and without noise.
 
     Parameters
     ----------
@@ -311,23 +436,41 @@ def strain_sweep(
         Which columns to compute: the thermal average (time after ``run.burn_in`` and the
         ensemble; ``tau_sem`` from the spread of member averages) and the zero-temperature
         static equilibrium.
-    start : {"equilibrium", "affine"}
-        Initial state of every thermal level.  ``equilibrium`` (default) starts from the
-        athermal static equilibrium at that strain; ``affine`` starts from the affinely
-        sheared network, as the paper does.  Both reach the same stationary state; the affine
-        start puts axial forces ``~ EA gamma / 2`` into the network, a transient that a step
-        sized for the thermal dynamics cannot follow beyond ``gamma ~ 1e-3`` (the
-        linearised step then diverges), and that ``run.burn_in`` would discard anyway.
+    start : {"equilibrium", "reference"}, optional
+        Initial state of every thermal level; default the scene's ``run.start`` or, unset,
+        ``equilibrium`` (the default of runs with a bath).  ``equilibrium`` draws every member
+        from the equilibrium at that strain (:mod:`femld.start`: the Laplace approximation)
+        about the athermal equilibrium that the sweep computes by continuation; ``reference``
+        (alias ``affine``) starts from :meth:`Model.initial_q`, the affinely sheared network
+        of a ``model.shear: {start: affine}`` scene, as the paper does.  Both reach the same
+        stationary state; the affine start puts axial forces ``~ EA gamma / 2`` into the
+        network, a transient that ``run.burn_in`` has to cover (an unadjusted step sized for
+        the thermal dynamics diverges on it beyond ``gamma ~ 1e-3``).  The start used is
+        ``ShearPoint.start`` and ``meta["start"]``, from the run summaries.
+    zero_variance : bool
+        Estimate ``tau`` also with the zero-variance (Stein) control variate (columns
+        ``tau_zv``, ``tau_zv_sem``): the plate force plus ``r(q) . y``, ``y = K_t(q0)^-1
+        grad F(q0)`` about the level's athermal equilibrium ``q0``, of zero mean under
+        ``exp(-U_eff / kT)``.  Done only where that identity holds, i.e. when
+        :func:`femld.estimators.zero_variance_valid` accepts the integrator (``metropolis``
+        samples exactly); otherwise the ``tau_zv`` columns stay NaN and ``meta["warnings"]``
+        says why.
     max_refinements : int
-        A thermal level whose run goes non-finite, or whose mean displacement leaves the box
-        by more than ten box heights, is run again with the time step divided by 4 (and
-        ``sample_every`` multiplied by 4), up to this many times; ``ShearPoint.dt`` records
-        the step that was used, and a level that diverges at every step stays NaN.
+        A thermal level whose run goes non-finite or leaves its physical bounds, or whose mean
+        displacement leaves the box by more than ten box heights, is run again with the time
+        step divided by 4 (and ``sample_every`` multiplied by 4), up to this many times;
+        ``ShearPoint.dt`` records the step that was used, and a level that diverges at every
+        step stays NaN.
 
     Returns
     -------
     ShearTable
+        ``tau = <F> / H^2`` [force / length^2] plain (``tau``, ``tau_sem``) and zero-variance
+        (``tau_zv``, ``tau_zv_sem``), Metropolis ``acceptance``, non-affinity, and the athermal
+        columns.
     """
+    from ..api import build_integrator
+    from ..estimators import zero_variance_valid
 
     if thermal:
         missing = [k for k in ("integrator", "run") if getattr(scene, k) is None]
@@ -338,16 +481,23 @@ def strain_sweep(
                 f"a thermal strain sweep needs {', '.join(missing)} in the scene; add them or "
                 "ask for the athermal response only"
             )
-    if start not in ("equilibrium", "affine"):
-        raise ModelError(f"start = {start!r}; use 'equilibrium' or 'affine'")
+    start = _resolve_start(scene, start, thermal)
     strains = [float(g) for g in strains]
-    unit = _model(scene.model, 1.0)  # one compile serves G0 and the height
+    unit = _model(scene.model, 1.0)  # one compile serves G0, the height and the checks
     G0 = linear_modulus(unit)
     H = unit.shear.height
     points = [ShearPoint(gamma=g) for g in strains]
-    starts: list[np.ndarray | None] = [None] * len(strains)
+    warnings: list[str] = []
+    use_zv = False
+    if thermal and zero_variance:
+        # validity depends on the integrator and the model's path and noise, not on gamma
+        why = zero_variance_valid(unit, build_integrator(unit, scene.integrator))
+        use_zv = why is None
+        if why:
+            warnings.append(f"no tau_zv column: {why}")
+    equilibria: list[np.ndarray | None] = [None] * len(strains)
     athermal_wall = 0.0
-    if athermal or (thermal and start == "equilibrium"):
+    if athermal or (thermal and (start == "equilibrium" or use_zv)):
         t0 = time.perf_counter()
         cold = scene.model.model_copy(update={"bath": None})
         for k, (p, (_, F, afn, q)) in enumerate(
@@ -356,28 +506,55 @@ def strain_sweep(
             if athermal:
                 p.tau_athermal = F / H**2
                 p.afn_athermal = afn
-            starts[k] = q
+            equilibria[k] = q
         athermal_wall = time.perf_counter() - t0
     if thermal:
         for i, p in enumerate(points):
             t0 = time.perf_counter()
             model = _model(scene.model, p.gamma)
-            q0 = starts[i] if start == "equilibrium" else None
+            extra = []
+            if use_zv:
+                try:
+                    extra.append(_zero_variance_force(model, equilibria[i]))
+                except ModelError as e:  # singular tangent (a buckling point): plain only
+                    warnings.append(f"gamma = {p.gamma:g}: no tau_zv: {e}")
             for refine in range(max_refinements + 1):
-                res, mean, dt = _thermal_level(scene, model, i, q0, refine, progress)
+                res, mean, dt, p.start = _thermal_level(
+                    scene, model, i, equilibria[i], start, refine, progress, extra
+                )
                 if res is not None:
                     break
             p.wall_s = time.perf_counter() - t0
             p.dt = dt
             if res is None:  # diverged at every step size: the level stays NaN
+                warnings.append(
+                    f"gamma = {p.gamma:g}: the thermal run diverged down to dt = {dt:.3g}; "
+                    "its columns are NaN"
+                )
                 continue
-            s = res.summary["observables"]["shear_force"]
+            obs = res.summary["observables"]
+            s = obs["shear_force"]
             p.force, p.force_sem = s["mean"], s["sem"]
             p.tau, p.tau_sem = p.force / H**2, p.force_sem / H**2
             p.n_samples = int(s["n_samples"])
+            if ZV_KEY in obs:
+                p.force_zv, p.force_zv_sem = obs[ZV_KEY]["mean"], obs[ZV_KEY]["sem"]
+                p.tau_zv, p.tau_zv_sem = p.force_zv / H**2, p.force_zv_sem / H**2
+            p.acceptance = float(res.summary.get("acceptance", float("nan")))
+            if p.acceptance < LOW_ACCEPTANCE:
+                warnings.append(
+                    f"gamma = {p.gamma:g}: acceptance {p.acceptance:.3f} at dt = {dt:.3g}: the "
+                    "members hardly leave their starting draws, so the thermal columns are "
+                    "mostly those of the start; lower integrator.dt (femld validate "
+                    "recommends one) and raise the step count"
+                )
             p.afn = float(nonaffinity(model, mean.mean[None, :])[0])
+    starts = sorted({p.start for p in points if p.start is not None})
     meta = {
-        "start": start,
+        # what the thermal runs started from (their summaries' "start"); None without any
+        "start": starts[0] if len(starts) == 1 else (starts or None),
+        "estimator": "zero-variance" if use_zv else "plain",
+        "warnings": warnings,
         "athermal_wall_s": athermal_wall,
         "thermal_wall_s": float(sum(p.wall_s for p in points)),
     }
@@ -416,11 +593,13 @@ def regime_transitions(
       where ``K'`` exceeds ``(1 + hardening) G0``; a network that first softens (buckling of
       compressed filaments) stiffens from the bottom of its softening.
 
-    NaN marks a transition outside the strain range (or a table without the needed columns).
+    The thermal stress is :meth:`ShearTable.best`: the zero-variance estimate where the table
+    has one, the plain average elsewhere.  NaN marks a transition outside the strain range (or
+    a table without the needed columns).
     """
     g = table.column("gamma")
     ath = table.column("tau_athermal")
-    th = table.column("tau")
+    th, _ = table.best()
     out = {"I_II": float("nan"), "II_III": float("nan")}
     dev = np.abs(th - ath) / np.abs(ath)
     if len(g) and np.all(np.isfinite(dev)):
