@@ -42,11 +42,14 @@ def _model(d):
     return femld.Scene.model_validate(d).compile()
 
 
-def _chain(model, dt, B, steps, every, seed, obs, theta=0.5):
-    """Run ``B`` chains from an equilibrium start; per-member time averages of ``obs(q)``."""
+def _chain(model, dt, B, steps, every, seed, obs, theta=0.5, burn=0):
+    """Run ``B`` chains from an equilibrium start; per-member time averages of ``obs(q)``
+    over the samples after the first ``burn`` steps."""
     integ = Metropolis(model, dt, theta=theta)
     rng = _rng(seed)
     st = State(q=equilibrium_start(model, B, _rng(seed + 1000)), t=0.0, step=0, rng=rng)
+    if burn:
+        st = integ.advance(st, burn)
     vals = []
     for _ in range(steps // every):
         st = integ.advance(st, every)
@@ -178,8 +181,12 @@ def test_double_well_matches_quadrature_at_any_dt(dt):
     def obs(q):
         return np.stack([q[:, 0] ** 2, q[:, 0] * q[:, 1], total_energy(model, q)])
 
+    # the Laplace start sits in one well and lacks the barrier region: relax for t >= 0.02 and
+    # at least 300 steps (measured: 100 steps at dt = 0.01 still leave -4 SE in <U>), then
+    # average over t >= 0.08 and at least 300 steps
     B = 512
-    means, st, _ = _chain(model, dt, B, 300, 3, 21, obs, theta=1.0)
+    burn, steps = max(300, int(np.ceil(0.02 / dt))), max(300, int(np.ceil(0.08 / dt)))
+    means, st, _ = _chain(model, dt, B, steps, max(1, steps // 100), 21, obs, theta=1.0, burn=burn)
     acc = st.accepted.mean() / st.step
     assert acc > 0.3, f"acceptance {acc:.2f} at dt = {dt}"
     for k, (name, ex) in enumerate(exact.items()):
