@@ -30,18 +30,38 @@ PANELS = (
 )
 
 
+#: the 1.2 um material (EI ten times smaller, EA ten times larger) needs a time step about
+#: 400 times below the paper's for the exact sampler to accept moves (0.45 at 5e-8 against
+#: 0 at the paper's 2.05e-5): its chains are short (t* = 0.2 in 2000 steps) and start from the
+#: Laplace equilibrium draw, on every second strain level
+SHORT_CHAINS = {"ATP-1.2um": {"tstar": 0.2, "steps": 2000, "every_other": True}}
+
+
 def sweep(material: str, cfg: dict, seed: int = 0):
     net = paper_network(material=material)
-    scene = paper_scene(net, steps=cfg["steps"], ensemble=cfg["ensemble"], seed=seed)
-    return strain_sweep(scene, cfg["strains"])
+    short = SHORT_CHAINS.get(material)
+    tstar, steps, strains = 8.0, cfg["steps"], cfg["strains"]
+    if short is not None:
+        tstar = short["tstar"]
+        steps = max(cfg["steps"], short["steps"] * cfg["steps"] // 400)
+        strains = strains[::2] if short["every_other"] and len(strains) > 4 else strains
+    scene = paper_scene(net, tstar=tstar, steps=steps, ensemble=cfg["ensemble"], seed=seed)
+    table = strain_sweep(scene, strains)
+    table.meta["tstar"] = tstar
+    return table
 
 
 def plot_panel(ax, table, title):
     g = table.column("gamma")
-    tau, sem = table.column("tau_over_G0"), table.column("tau_sem") / table.G0
+    tau, sem = table.best()
+    tau, sem = tau / table.G0, sem / table.G0
+    raw = table.column("tau_over_G0")
     ath = table.column("tau_athermal_over_G0")
+    tstar = table.meta.get("tstar", 8.0)
+    acc = np.nanmean(table.column("acceptance"))
     ax.loglog(g, g, "k:", lw=1, label="linear response tau = G0 gamma")
     ax.loglog(g, ath, "C0-", lw=1.5, label="without thermal noise")
+    ax.plot(g[raw > 0], raw[raw > 0], ".", color="0.6", ms=4, label="with noise, plain average")
     pos = tau > 0
     ax.errorbar(
         g[pos],
@@ -51,7 +71,10 @@ def plot_panel(ax, table, title):
         color="C3",
         ms=4,
         capsize=2,
-        label="with thermal noise (4 runs, t* = 8)",
+        label=(
+            f"with noise, zero-variance estimate, 1 SE (metropolis, 4 runs, t* = {tstar:g}, "
+            f"acceptance {acc:.2f})"
+        ),
     )
     if np.any(~pos):
         ax.plot(
@@ -68,17 +91,21 @@ def plot_panel(ax, table, title):
         if np.isfinite(tr[key]):
             gk = np.interp(tr[key], ath, g)
             ax.axvline(gk, color="0.5", ls="--", lw=0.8)
-            ax.text(
-                gk,
-                ax.get_ylim()[1] if False else 0.3,
-                f" {lab}\n tau/G0 = {tr[key]:.3g}",
+            ax.annotate(
+                f"{lab}\ntau/G0 = {tr[key]:.3g}",
+                (gk, 0.97),
+                xycoords=("data", "axes fraction"),
+                xytext=(3, 0),
+                textcoords="offset points",
                 fontsize=7,
                 va="top",
+                ha="left",
+                bbox={"fc": "white", "ec": "none", "alpha": 0.8, "pad": 1},
             )
-    ax.set_xlabel("shear strain gamma")
-    ax.set_ylabel("tau / G0")
+    ax.set_xlabel("shear strain gamma (dimensionless)")
+    ax.set_ylabel("shear stress tau / G0 (dimensionless)")
     ax.set_title(title, fontsize=9)
-    ax.legend(fontsize=7, loc="lower right")
+    ax.legend(fontsize=6.5, loc="lower right")
     return tr
 
 
