@@ -69,12 +69,16 @@ class AthermalExpansion:
         A compiled model with a thermal bath.
     key : str
         Summary key of the observable that asked for the expansion (named in errors).
+    q0 : ndarray (n_red,), optional
+        The equilibrium to expand about, when the caller already has it (a strain sweep's
+        continuation solution: Newton from the affine start fails at large strain).
 
     Attributes
     ----------
     q0 : ndarray (n_red,)
-        Athermal equilibrium, :func:`femld.static.solve_static` from :meth:`Model.initial_q`
-        (on the linear path ``K q0 = f``).
+        Athermal equilibrium: the given ``q0``, else the stable minimum of
+        :func:`femld.start.athermal_equilibrium` (Newton from :meth:`Model.initial_q`, a
+        saddle left along its softest mode; on the linear path ``K q0 = f``).
     K : scipy.sparse.csc_matrix (n_red, n_red)
         Reduced tangent ``K_t(q0)`` [force / length for translations].
     fast : ndarray of int
@@ -88,8 +92,9 @@ class AthermalExpansion:
         is singular.
     """
 
-    def __init__(self, model, key: str = "the observable"):
-        from .static import ConvergenceError, solve_static
+    def __init__(self, model, key: str = "the observable", q0: np.ndarray | None = None):
+        from .start import athermal_equilibrium
+        from .static import ConvergenceError
 
         self.model = model
         if model.bath is None:
@@ -100,7 +105,7 @@ class AthermalExpansion:
                 "model.bath: {kT: ..., xi: ...} or " + _fix_hint(key)
             )
         try:
-            self.q0 = np.asarray(solve_static(model).q, float)
+            self.q0 = np.asarray(athermal_equilibrium(model) if q0 is None else q0, float)
         except ConvergenceError as e:
             raise ModelError(
                 f"observe: {key} (estimator: zero-variance) expands about the athermal "
@@ -110,9 +115,7 @@ class AthermalExpansion:
         self.K = sp.csc_matrix(K)
         self.fast = np.asarray(model.fast_axial, dtype=np.int64)
         self._lu = self._factorise(key)
-        # the linear path folds the prescribed displacements into f (f = P^T (f_ext - K x0)),
-        # so its residual is f - K q; the element force path would count x0 twice there
-        self._forces = None if model.linear else ForceEvaluator(model)
+        self._forces = ForceEvaluator(model)
 
     def _factorise(self, key: str):
         """Sparse LU of ``K_t(q0)``, refused (ModelError) when the tangent is singular."""
@@ -146,8 +149,6 @@ class AthermalExpansion:
 
     def residual(self, q: np.ndarray) -> np.ndarray:
         """``r(q) = f - P^T grad U(P q + x0)`` for reduced states ``q`` (B, n_red) [force]."""
-        if self._forces is None:
-            return self.model.f - np.asarray((self.model.K @ q.T).T)
         return self._forces.residual(q)
 
     def solve(self, g: np.ndarray) -> np.ndarray:

@@ -23,7 +23,7 @@ from femld.cli import main
 from femld.estimators import AthermalExpansion
 from femld.networks import mikado
 from femld.networks.paper import paper_scene
-from femld.networks.shear import ShearTable, _ExpansionAt, _model, athermal_response, strain_sweep
+from femld.networks.shear import ShearTable, _model, athermal_response, strain_sweep
 from femld.scene import Material, SimpleShear, ThermalBath
 
 STRAINS = [1e-3, 0.01, 0.05]
@@ -107,7 +107,7 @@ def test_expansion_about_the_sweep_equilibrium_matches_the_estimator_s_own():
     ((_, _, _, q),) = athermal_response(spec.model_copy(update={"bath": None}), [0.01])
     model = _model(spec, 0.01)
     own = AthermalExpansion(model, "shear_force:zv")
-    given = _ExpansionAt(model, q, "shear_force:zv")
+    given = AthermalExpansion(model, "shear_force:zv", q0=q)
     assert np.allclose(given.q0, own.q0, rtol=0, atol=1e-8)
     g = np.random.default_rng(0).standard_normal(model.n_red)
     assert np.allclose(given.solve(g), own.solve(g), rtol=1e-6, atol=0)

@@ -39,7 +39,6 @@ from dataclasses import asdict, dataclass, field
 from typing import Any
 
 import numpy as np
-import scipy.sparse as sp
 import scipy.sparse.linalg as spla
 
 from .. import registry
@@ -193,36 +192,15 @@ ZV_KEY = "shear_force:zv"
 LOW_ACCEPTANCE = 0.1
 
 
-class _ExpansionAt(AthermalExpansion):
-    """:class:`~femld.estimators.AthermalExpansion` about a given equilibrium ``q0``.
-
-    The sweep already holds the stable athermal equilibrium of every level (continuation from
-    the previous level, saddles left for the lower minimum).  The expansion's own Newton solve
-    starts from :meth:`Model.initial_q` (the affine start) instead, which at large strain does
-    not converge (the paper network at ``gamma = 0.5``: 50 iterations, 7.5 s, then an error) or
-    may stop at a saddle; expanding about the continuation solution avoids both.  Same
-    attributes and checks (singular tangent refused) as the parent.
-    """
-
-    def __init__(self, model, q0: np.ndarray, key: str):
-        from ..assembly import ForceEvaluator, tangent_stiffness
-
-        self.model = model
-        self.q0 = np.asarray(q0, float)
-        K = model.K if model.linear else tangent_stiffness(model, self.q0)
-        self.K = sp.csc_matrix(K)
-        self.fast = np.asarray(model.fast_axial, dtype=np.int64)
-        self._lu = self._factorise(key)
-        self._forces = None if model.linear else ForceEvaluator(model)
-
-
 def _zero_variance_force(model, q0: np.ndarray) -> BoundObservable:
     r"""The plate force with its Stein control variate, ``F~ = F + r(q) . y``, expanded about
     the athermal equilibrium ``q0`` of the level (:class:`~femld.estimators.ZeroVariance`);
     raises :class:`ModelError` where the tangent there is singular."""
     obs = registry.observables.get("shear_force")
     control = ZeroVariance(
-        _ExpansionAt(model, q0, ZV_KEY),
+        # about the sweep's own continuation equilibrium: Newton from the affine start does
+        # not converge at large strain (the paper network at gamma = 0.5)
+        AthermalExpansion(model, ZV_KEY, q0=q0),
         lambda x: obs.fn(model, x, None),
         None if obs.grad is None else (lambda q: obs.grad(model, q, None)),
         key=ZV_KEY,
