@@ -396,3 +396,63 @@ def test_sparse_path_computes_the_dense_operators(frame):
     np.testing.assert_allclose(
         sparse._noise_quadratic(ns, xi), dense._noise_quadratic(nd, xi), rtol=1e-10
     )
+
+
+def _harmonic_plate_force(spec, gamma):
+    """Athermal plate force and its first thermal correction, the derivative of the Gaussian
+    free energy ``(kT / 2) log det H(Delta)`` (H the Hessian of U_eff at the athermal
+    equilibrium, Delta = gamma H_box), by central differences in gamma."""
+    from femld.assembly import tangent_stiffness
+    from femld.networks.shear import athermal_response, sheared
+
+    d = 0.1 * gamma
+    out = []
+    for g in (gamma - d, gamma, gamma + d):
+        s = sheared(spec, g)
+        model = femld.Scene(model=s).compile()
+        ((_, F, _, q),) = athermal_response(s.model_copy(update={"bath": None}), [g])
+        K = tangent_stiffness(model, q).toarray()
+        Fd = model.fast_axial
+        S = np.setdiff1d(np.arange(model.n_red), Fd)
+        Ks = K[np.ix_(S, S)] - K[np.ix_(S, Fd)] @ np.linalg.solve(
+            K[np.ix_(Fd, Fd)], K[np.ix_(Fd, S)]
+        )
+        out.append((np.linalg.slogdet(Ks)[1], F, model.shear.height))
+    kT = spec.bath.kT
+    return out[1][1], 0.5 * kT * (out[2][0] - out[0][0]) / (2 * d * out[1][2])
+
+
+@pytest.mark.parametrize(
+    ("gamma", "ensemble"), [(1e-2, 16), pytest.param(1e-3, 48, marks=pytest.mark.validate)]
+)
+def test_network_stress_matches_the_harmonic_free_energy(gamma, ensemble):
+    """The thermal plate force of the 6-filament network (kT = 1), zero-variance estimate under
+    metropolis, equals the athermal force plus d/dDelta of (kT/2) log det H (the Gaussian free
+    energy; the anharmonic remainder measured below the error bar): an independent check of the
+    exact sampler and of the estimator on a network (measured z = 0.57 and 0.61)."""
+    from femld.networks import mikado, paper_scene
+    from femld.networks.shear import sheared
+    from femld.scene import Material, SimpleShear, ThermalBath
+
+    spec = mikado(
+        6,
+        length=2.5,
+        box=(3, 3),
+        seed=2,
+        material=Material(EI=100, EA=1e6),
+        bath=ThermalBath(kT=1.0, xi=1, noise="consistent"),
+        element_options={"frame": "corotational"},
+        shear=SimpleShear(gamma=0.0),
+    )
+    F0, dF = _harmonic_plate_force(spec, gamma)
+    d = paper_scene(sheared(spec, gamma), ensemble=ensemble, seed=3).to_dict()
+    d["run"].update(t_end=2 * d["run"]["t_end"], burn_in=0.5 * d["run"]["t_end"])
+    res = femld.run_scene(femld.Scene.model_validate(d))
+    o = res.summary["observables"]["shear_force:zv"]
+    # the athermal force (no correction) is then at least 4 standard errors away
+    assert o["sem"] < 0.25 * abs(dF), f"standard error {o['sem']:.3g} above 25 % of the correction"
+    assert abs(o["mean"] - (F0 + dF)) < 3 * o["sem"], (
+        f"gamma = {gamma}: thermal F = {o['mean']:.5f} +/- {o['sem']:.5f}, harmonic prediction "
+        f"{F0 + dF:.5f} (athermal {F0:.5f}): {abs(o['mean'] - F0 - dF) / o['sem']:.2f} standard "
+        "errors (limit 3)"
+    )
