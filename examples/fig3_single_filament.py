@@ -34,6 +34,7 @@ def variant(
     t_end=None,
     dt=None,
     burn_in=None,
+    start=None,
 ):
     d = base.to_dict()
     if n is not None:
@@ -45,6 +46,7 @@ def variant(
         ("ensemble", ensemble),
         ("t_end", t_end),
         ("burn_in", burn_in),
+        ("start", start),
     ):
         if val is not None:
             d["run"][key] = val
@@ -79,7 +81,8 @@ def main(argv=None):
     if args.smoke:
         t_end, ens = 2e-5, 2
     for seed in (1, 2, 3):
-        sc = variant(base, seed=seed, ensemble=ens, t_end=t_end, burn_in=0.0)
+        # the paper's Fig. 3a: relaxation from the straight filament (not the equilibrium draw)
+        sc = variant(base, seed=seed, ensemble=ens, t_end=t_end, burn_in=0.0, start="reference")
         res = femld.run_scene(sc)
         t = res.times
         w2 = res.averaged("midpoint_w2")
@@ -104,6 +107,7 @@ def main(argv=None):
     runs = [(4, 1.5e-8, 2e-3, 256), (10, 4e-10, 6e-4, 40 if args.quick else 160)]
     if args.smoke:
         runs = [(4, 1.5e-8, 1e-3, 4), (10, 4e-10, 1e-4, 2)]
+    lo, hi = min(exact_el), 1.0
     for k, (n, dt, te, B) in enumerate(runs):
         for j, noise in enumerate(("element", "consistent")):
             sc = variant(
@@ -128,8 +132,10 @@ def main(argv=None):
                 fmt="o" if j == 0 else "s",
                 color=f"C{j}",
                 capsize=3,
-                label=f"FEM-LD, {noise} noise" if k == 0 else None,
+                label=f"FEM-LD, {noise} noise (1 SE)" if k == 0 else None,
             )
+            lo = min(lo, (o["mean"] - o["sem"]) / theory)
+            hi = max(hi, (o["mean"] + o["sem"]) / theory)
             print(
                 f"(b) n={n:2d} {noise:10s}: {o['mean'] / theory:.4f} +/- {o['sem'] / theory:.4f}"
                 f" x theory; exact discrete {ex / theory:.4f}; "
@@ -141,7 +147,8 @@ def main(argv=None):
     ax2.set_ylabel(r"$\langle w(L/2)^2\rangle\,/\,(k_BT L^3/48EI)$")
     ax2.set_title("(b) noise models vs exact values")
     ax2.legend(fontsize=8, loc="lower right")
-    ax2.set_ylim(0.7, 1.15)
+    pad = 0.08 * (hi - lo)  # every point and error bar inside the axes
+    ax2.set_ylim(lo - pad, hi + pad)
     fig.tight_layout()
     out = Path(args.out)
     out.parent.mkdir(parents=True, exist_ok=True)

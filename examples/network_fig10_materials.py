@@ -47,15 +47,32 @@ def main(argv=None):
         table = strain_sweep(scene, cfg["strains"])
         G_ref = table.G0 if G_ref is None else G_ref
         g = table.column("gamma")
-        tau, ath = table.column("tau"), table.column("tau_athermal")
-        ax.loglog(g, ath / G_ref, "-", color=f"C{k}", lw=1.2)
+        tau, sem = table.best()  # zero-variance estimate under the exact sampler
+        ath = table.column("tau_athermal")
+        # the twist-bend series nearly coincides with the ATP one: dashed, open markers and a
+        # small offset in gamma keep both visible
+        style = {"ls": "--", "mfc": "none", "shift": 1.06} if k == 2 else {"ls": "-", "shift": 1.0}
+        ax.loglog(g, ath / G_ref, style["ls"], color=f"C{k}", lw=1.2)
         pos = tau > 0
-        ax.loglog(g[pos], tau[pos] / G_ref, "o", color=f"C{k}", ms=4, label=label)
+        ax.errorbar(
+            g[pos] * style["shift"],
+            tau[pos] / G_ref,
+            yerr=sem[pos] / G_ref,
+            fmt="o",
+            color=f"C{k}",
+            mfc=style.get("mfc", f"C{k}"),
+            ms=4,
+            capsize=2,
+            label=f"{label} (thermal: 1 SE)",
+        )
         print(f"{label}: G0 = {table.G0:.6g} ({table.G0 / G_ref:.4f} of ATP)")
         print(table.format())
-    ax.set_xlabel("shear strain gamma")
-    ax.set_ylabel("tau / G0(F-ATP-actin)")
-    ax.set_title("lines: athermal; markers: thermal (t* = 8, 4 runs)", fontsize=9)
+    ax.set_xlabel("shear strain gamma (dimensionless)")
+    ax.set_ylabel("shear stress tau / G0(F-ATP-actin) (dimensionless)")
+    ax.set_title(
+        "lines: athermal; markers: thermal, metropolis zero-variance estimate (t* = 8, 4 runs)",
+        fontsize=8,
+    )
     ax.legend(fontsize=8)
     out = save_figure(fig, args.out)
     print(f"figure written to {out}")

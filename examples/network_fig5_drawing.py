@@ -36,7 +36,7 @@ def main(argv=None):
     draw_network(sheared(net, g), ax=a, box=(0, 0, 3, 3))
     a.set_title(f"reference network ({model.n_elements} elements)")
     draw_network(model, ax=b, x=x, box=(0, 0, 3, 3), show_reference=True)
-    b.set_title(f"athermal equilibrium at gamma = {g:g} (Afn = {afn:.2f})")
+    b.set_title(f"athermal equilibrium at gamma = {g:g}\n(Afn = {afn:.2f})", fontsize=10)
     for ax in (a, b):
         ax.set_aspect("equal")
         ax.set_xlabel("x / L")
