@@ -44,7 +44,7 @@ def main(argv=None) -> int:
 
     import femld
     from femld.api import build_integrator
-    from femld.checkpoint import CheckpointReporter
+    from femld.recording.checkpoint import CheckpointReporter
     from femld.reporters.rerun import RerunReporter
 
     scene = femld.Scene.from_yaml(ROOT / "examples" / "fig3_single_filament.yaml")

@@ -9,12 +9,11 @@ Declare a :class:`Scene`, ``compile`` it to a :class:`Model`, pick an integrator
     print(result.summary["observables"]["midpoint_w2"])
 """
 
-__version__ = "0.1.0"
-
 from . import (
     registry,  # noqa: E402
     sweep,  # noqa: E402  (callable module: femld.sweep(...) runs a sweep)
 )
+from ._version import __version__
 from .api import build_integrator, run_scene, solve_scene  # noqa: E402
 from .model import Model, ModelError  # noqa: E402
 from .scene import (  # noqa: E402

@@ -7,7 +7,8 @@ from typing import Any
 
 import numpy as np
 
-from . import __version__, registry
+from . import registry
+from ._version import __version__
 from .model import ModelError
 from .observables import compile_observables, evaluate
 from .scene import IntegratorSpec, RunSpec, Scene

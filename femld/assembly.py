@@ -11,6 +11,8 @@ import numpy as np
 import scipy.sparse as sp
 import scipy.sparse.linalg as spla
 
+from .errors import ConvergenceError
+
 __all__ = [
     "internal_force",
     "tangent_stiffness",
@@ -465,7 +467,6 @@ class FastEquilibrium:
                 if np.all(err[todo] <= 1e3 * tol[todo]):
                     self.iterations = it
                     return q, r
-                from .static import ConvergenceError
 
                 raise ConvergenceError(
                     f"fast-DOF equilibrium: Newton did not converge in {self.max_iter} "

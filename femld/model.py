@@ -24,13 +24,10 @@ import numpy as np
 import scipy.sparse as sp
 
 from . import registry
-from .scene import ModelSpec, SceneError
+from .errors import ModelError
+from .scene import ModelSpec, register_compiler
 
 __all__ = ["Model", "ModelError", "FilamentMesh", "ShearGeometry", "mesh_nodes"]
-
-
-class ModelError(SceneError):
-    """The scene is well formed but describes a model that cannot be simulated."""
 
 
 @dataclass(frozen=True)
@@ -822,3 +819,6 @@ def _assemble(Ke: np.ndarray, dofmap: np.ndarray, n: int) -> sp.csr_matrix:
     rows = np.repeat(dofmap, k, axis=1).ravel()
     cols = np.tile(dofmap, (1, k)).ravel()
     return sp.csr_matrix((Ke.ravel(), (rows, cols)), shape=(n, n))
+
+
+register_compiler(Model.from_spec)

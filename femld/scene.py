@@ -34,6 +34,7 @@ from pydantic import (
 )
 
 from . import registry
+from .errors import SceneError
 
 __all__ = [
     "MAGNITUDE_RANGE",
@@ -61,10 +62,6 @@ __all__ = [
     "Scene",
     "SceneError",
 ]
-
-
-class SceneError(ValueError):
-    """A scene that is valid field by field but cannot be simulated (names the cause and fix)."""
 
 
 class _Frozen(BaseModel):
@@ -622,10 +619,24 @@ class Scene(_Frozen):
         return json.dumps(self.to_dict())
 
     def compile(self):
-        """Build the immutable :class:`femld.model.Model` of this scene's ``model``."""
-        from .model import Model  # scene is the lowest layer; compile reaches up lazily
+        """Build the immutable :class:`femld.model.Model` of this scene's ``model``.
 
-        return Model.from_spec(self.model)
+        The scene layer sits below the model layer and does not import it: ``femld.model``
+        registers its compiler here when it is imported (:func:`register_compiler`), which
+        importing any part of femld does."""
+        if _COMPILER is None:  # pragma: no cover - femld/__init__ always imports femld.model
+            raise RuntimeError("no model compiler registered; import femld.model first")
+        return _COMPILER(self.model)
+
+
+#: ``ModelSpec -> Model``, registered by :mod:`femld.model` (see :meth:`Scene.compile`)
+_COMPILER = None
+
+
+def register_compiler(fn) -> None:
+    """Install ``fn(model_spec) -> Model`` as the compiler :meth:`Scene.compile` calls."""
+    global _COMPILER
+    _COMPILER = fn
 
 
 def load_yaml(text: str, name: str = "scene text") -> Any:

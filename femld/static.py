@@ -15,6 +15,7 @@ import numpy as np
 import scipy.sparse.linalg as spla
 
 from .assembly import internal_force, tangent_stiffness, total_energy
+from .errors import ConvergenceError
 
 __all__ = [
     "solve_static",
@@ -24,10 +25,6 @@ __all__ = [
     "descend",
     "STABILITY_MAX_DOFS",
 ]
-
-
-class ConvergenceError(RuntimeError):
-    """Newton's method did not reach the requested tolerance."""
 
 
 @dataclass

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import argparse
 import contextlib
 import json
 import os
@@ -26,66 +25,24 @@ pytest.importorskip("rerun", reason="recording tests need the 'record' extra (re
 
 import femld  # noqa: E402
 from femld.api import build_integrator  # noqa: E402
-from femld.checkpoint import (  # noqa: E402
+from femld.recording.checkpoint import (  # noqa: E402
     CheckpointError,
     CheckpointReporter,
     load_checkpoint,
     resume,
     samples_path,
 )
-from femld.recording_cli import (  # noqa: E402
-    add_recording_commands,
-    add_run_options,
-    recording_reporters,
-    run_recorded,
-)
-from femld.replay import RecordingError, load, replay_summary, resimulate  # noqa: E402
+from femld.recording.replay import RecordingError, load, replay_summary, resimulate  # noqa: E402
 from femld.reporters.base import Reporter  # noqa: E402
 from femld.reporters.rerun import RerunReporter  # noqa: E402
 
 
 # -- helpers -------------------------------------------------------------------------------------
 def femld_cli(argv: list[str]) -> int:
-    """``femld.cli.main`` with the recording commands; wires them here while femld.cli does not.
+    """``femld.cli.main``."""
+    from femld import cli
 
-    Once ``femld/cli.py`` calls ``add_recording_commands``/``add_run_options`` and runs
-    ``recording_reporters``, this is just ``femld.cli.main``.
-    """
-    from femld import api, cli
-
-    def subparsers(p):
-        return next(a for a in p._actions if isinstance(a, argparse._SubParsersAction))
-
-    sub = subparsers(cli.build_parser())
-    if "replay" in sub.choices and any(a.dest == "rerun" for a in sub.choices["run"]._actions):
-        return cli.main(argv)
-    orig_build, orig_run_scene = cli.build_parser, api.run_scene
-
-    def build():
-        p = orig_build()
-        s = subparsers(p)
-        add_recording_commands(s)
-        r = s.choices["run"]
-        add_run_options(r)
-
-        def cmd_run(args):
-            def run_scene(scene, progress=False, model=None):
-                return run_recorded(scene, recording_reporters(args, scene), progress)
-
-            api.run_scene = run_scene
-            try:
-                return cli.cmd_run(args)
-            finally:
-                api.run_scene = orig_run_scene
-
-        r.set_defaults(fn=cmd_run)
-        return p
-
-    cli.build_parser = build
-    try:
-        return cli.main(argv)
-    finally:
-        cli.build_parser = orig_build
+    return cli.main(argv)
 
 
 def scene_dict(**kw):
@@ -516,7 +473,7 @@ def _flip_byte(path: Path, where: float = 0.5):
 def _forge_q(ck: Path, seal: bool):
     import io
 
-    from femld.checkpoint import _seal
+    from femld.recording.checkpoint import _seal
 
     with np.load(ck) as z:
         arrays = {k: z[k] for k in z.files}
@@ -563,7 +520,7 @@ def test_missing_or_newer_checkpoint_is_refused(tmp_path, capsys):
     assert femld_cli(["resume", str(tmp_path / "none.npz")]) == 2
     assert "does not exist" in capsys.readouterr().err
     ck = _ck(tmp_path)
-    from femld.checkpoint import _write_atomic
+    from femld.recording.checkpoint import _write_atomic
 
     with np.load(ck) as z:
         arrays = {k: z[k] for k in z.files if k != "sha256"}
@@ -582,7 +539,7 @@ def test_checkpoint_is_written_atomically(tmp_path, monkeypatch):
         raise OSError("disk full")
 
     monkeypatch.setattr(os, "replace", boom)
-    from femld.checkpoint import _write_atomic
+    from femld.recording.checkpoint import _write_atomic
 
     with pytest.raises(OSError):
         _write_atomic(ck, {"x": np.zeros(3)})

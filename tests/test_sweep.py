@@ -17,10 +17,10 @@ import yaml
 from scenes import filament_scene
 
 import femld
+from femld.cli.sweep import add_sweep_command, cmd_sweep
 from femld.scene import SceneError
 from femld.sweep import load_spec, plan_tasks, run_sweep, sweep
 from femld.sweep.backends import Backend, InProcess, ProcessPool
-from femld.sweep.cli import add_sweep_command, cmd_sweep
 
 ROOT = Path(__file__).resolve().parents[1]
 EI = "model.filaments.0.material.EI"
@@ -112,7 +112,7 @@ def test_bad_spec_exits_2_with_one_line(tmp_path):
     path = tmp_path / "sweep.yaml"
     path.write_text(yaml.safe_dump(spec(vary={"run.sead": [1, 2]})))
     p = subprocess.run(
-        [sys.executable, "-m", "femld.sweep.cli", str(path), "--out", str(tmp_path / "o")],
+        [sys.executable, "-m", "femld.cli.sweep", str(path), "--out", str(tmp_path / "o")],
         capture_output=True,
         text=True,
         timeout=60,

@@ -13,13 +13,9 @@ from typing import Any, ClassVar
 
 import numpy as np
 
-from ..model import ModelError
+from ..errors import ModelError, StabilityError
 
 __all__ = ["State", "Integrator", "StabilityError", "advance_linear_chain"]
-
-
-class StabilityError(ModelError):
-    """The requested time step is above the integrator's stability limit."""
 
 
 @dataclass

@@ -11,7 +11,7 @@ timelines
     the same recording content (chunk for chunk when the batching is the same).
 ``femld/state`` (AnyValues)
     ``q``: the full-precision float64 free DOFs of **every** ensemble member, flattened
-    (B * n_red values per frame; ``femld.replay.load`` reshapes them), and ``t``.
+    (B * n_red values per frame; ``femld.recording.replay.load`` reshapes them), and ``t``.
 ``filaments/<id>`` (LineStrips2D/3D)
     the deformed centreline ``X + u`` of each filament of **one** ensemble member (``member``,
     default 0); rerun stores these as float32, the exact state is ``femld/state``.
@@ -227,7 +227,7 @@ class RerunReporter(Reporter):
             raise RecordingError(f"rerun recording: member {self.member} is not in 0..{B - 1}")
         scene = self.scene if self.scene is not None else scene_of(sim)
         yaml_text = scene.to_yaml()
-        from .. import __version__
+        from .._version import __version__
 
         rid = hashlib.sha256(f"{__version__}\n{yaml_text}".encode()).hexdigest()[:32]
         self.path.parent.mkdir(parents=True, exist_ok=True)

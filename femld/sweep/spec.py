@@ -152,7 +152,7 @@ class Sweep:
 
 # -- loading ---------------------------------------------------------------------------------------
 def _invalid(prefix: str, err: ValidationError) -> SceneError:
-    from ..cli import format_validation_error
+    from ..errors import format_validation_error
 
     return SceneError(f"{prefix}: {format_validation_error(err)}")
 
@@ -229,7 +229,7 @@ def load_spec(spec_or_path, base_dir: str | Path | None = None) -> Sweep:
     try:
         spec = SweepSpec.model_validate(data)
     except ValidationError as e:
-        from ..cli import format_validation_error
+        from ..errors import format_validation_error
 
         msg = format_validation_error(e).removeprefix("invalid scene: ")
         raise SceneError(f"invalid sweep spec: {msg}") from None

@@ -47,7 +47,7 @@ def parse_strains(text: str) -> list[float]:
 
 
 def cmd_shear(args) -> int:
-    from .shear import strain_sweep
+    from ..networks.shear import strain_sweep
 
     scene = Scene.from_yaml(Path(args.scene)) if Path(args.scene).exists() else None
     if scene is None:
@@ -114,10 +114,10 @@ def _header(scene: Scene, args) -> str:
 
 
 def cmd_network(args) -> int:
+    from ..networks.lattice import triangular_lattice
+    from ..networks.mikado import mikado, network_stats
+    from ..networks.paper import paper_network, paper_scene
     from ..scene import ObservableSpec
-    from .lattice import triangular_lattice
-    from .mikado import mikado, network_stats
-    from .paper import paper_network, paper_scene
 
     for name, example in (("tstar", "8"), ("steps", "400"), ("ensemble", "4")):
         if getattr(args, name) <= 0:
@@ -129,7 +129,7 @@ def cmd_network(args) -> int:
     if args.kind == "paper":
         spec = paper_network(seed=args.seed, material=args.material)
         if args.gamma is not None:
-            from .shear import sheared
+            from ..networks.shear import sheared
 
             spec = sheared(spec, args.gamma)
     else:

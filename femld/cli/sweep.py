@@ -1,7 +1,7 @@
 """``femld sweep SWEEP.yaml --out DIR``: run a parameter sweep from the command line.
 
 Wire it into the main parser with ``add_sweep_command(subparsers)``; standalone it runs as
-``python -m femld.sweep.cli SWEEP.yaml --out DIR ...``.  A bad sweep spec raises
+``python -m femld.cli.sweep SWEEP.yaml --out DIR ...``.  A bad sweep spec raises
 :class:`~femld.scene.SceneError` (one line, exit code 2 through the main CLI); a sweep whose
 points went non-finite exits 1 after writing everything else.
 """
@@ -68,8 +68,8 @@ def add_sweep_command(subparsers) -> argparse.ArgumentParser:
 
 def cmd_sweep(args) -> int:
     """Run the sweep named by ``args``; raises SceneError for a bad spec or option."""
-    from .runner import run_sweep
-    from .spec import load_spec, plan_tasks
+    from ..sweep.runner import run_sweep
+    from ..sweep.spec import load_spec, plan_tasks
 
     sw = load_spec(args.spec)
     quiet = bool(getattr(args, "quiet", False))
@@ -126,7 +126,7 @@ def cmd_sweep(args) -> int:
 
 def main(argv: list[str] | None = None) -> int:
     """Standalone entry point with the error conventions of ``femld``'s CLI."""
-    from ..cli import run_command
+    from .common import run_command
 
     p = argparse.ArgumentParser(prog="femld sweep", description=_HELP)
     _add_arguments(p)

@@ -20,7 +20,8 @@ import subprocess
 import sys
 from pathlib import Path
 
-from .scene import SceneError
+from ..scene import SceneError
+from .common import _interrupted, _print_obs, _write_summary, check_output_path
 
 __all__ = [
     "add_recording_commands",
@@ -70,7 +71,7 @@ def recording_reporters(args, scene) -> list:
     out = getattr(args, "out", None)
     opts = {"out": str(Path(out).resolve()) if out else None, "rerun": None}
     if rerun:
-        from .reporters.rerun import RerunReporter, import_rerun
+        from ..reporters.rerun import RerunReporter, import_rerun
 
         import_rerun()
         every = getattr(args, "rerun_every", None)
@@ -80,7 +81,7 @@ def recording_reporters(args, scene) -> list:
         opts["rerun"], opts["rerun_every"] = str(Path(rerun).resolve()), every
         reps.append(RerunReporter(rerun, every, scene=scene))
     if ckpt:
-        from .checkpoint import CheckpointReporter
+        from ..recording.checkpoint import CheckpointReporter
 
         every = _positive(getattr(args, "checkpoint_every", 10000), "--checkpoint-every")
         reps.insert(0, CheckpointReporter(ckpt, every, scene=scene, options=opts))
@@ -90,8 +91,8 @@ def recording_reporters(args, scene) -> list:
 def run_recorded(scene, reporters=(), progress: bool = False, warn=None):
     """``femld.run_scene`` with reporters: compile, build the integrator and run; ``warn`` is
     called with each of the simulation's cautions before the run starts."""
-    from .api import _require, build_integrator
-    from .simulation import Simulation
+    from ..api import _require, build_integrator
+    from ..simulation import Simulation
 
     model = scene.compile()
     integ = build_integrator(model, _require(scene, "integrator"))
@@ -103,20 +104,8 @@ def run_recorded(scene, reporters=(), progress: bool = False, warn=None):
 
 
 # -- commands ----------------------------------------------------------------------------------
-def _write_summary(out: Path, summary: dict) -> Path:
-    from .cli import _write_summary as write
-
-    return write(out, summary)
-
-
-def _print_obs(summary: dict) -> None:
-    from .cli import _print_obs as pr
-
-    pr(summary)
-
-
 def cmd_replay(args) -> int:
-    from .replay import load, replay_summary, resimulate
+    from ..recording.replay import load, replay_summary, resimulate
 
     rec = load(args.recording)
     if not args.quiet:
@@ -144,8 +133,8 @@ def cmd_replay(args) -> int:
 
 
 def cmd_export(args) -> int:
-    from .replay import load
-    from .reporters.vtu import export_frames
+    from ..recording.replay import load
+    from ..reporters.vtu import export_frames
 
     rec = load(args.recording)
     try:
@@ -164,15 +153,12 @@ def cmd_export(args) -> int:
 
 
 def cmd_resume(args) -> int:
-    from .checkpoint import load_checkpoint, resume
-    from .cli import _interrupted
-    from .simulation import Interrupted, NonFiniteError
+    from ..recording.checkpoint import load_checkpoint, resume
+    from ..simulation import Interrupted, NonFiniteError
 
     ck = load_checkpoint(args.checkpoint)
     out = args.out or ck.options.get("out") or str(Path(args.checkpoint).resolve().parent)
     if not args.out:
-        from .cli import check_output_path
-
         check_output_path(out, "--out (from the checkpoint)", "dir")
     rerun = False if args.no_rerun else args.rerun
     if args.rerun_every is not None:
@@ -228,13 +214,11 @@ def plot_destination(out, recording) -> Path:
             f"directory (existing, or written as {out}/) to get {out}/"
             f"{Path(recording).stem}.png"
         )
-    from .cli import check_output_path
-
     return check_output_path(dest, "--out", "file")
 
 
 def cmd_plot(args) -> int:
-    from .replay import load, plot_recording
+    from ..recording.replay import load, plot_recording
 
     dest = plot_destination(args.out, args.recording)
     rec = load(args.recording)
@@ -264,7 +248,7 @@ def has_display() -> bool:
 
 
 def cmd_view(args) -> int:
-    from .replay import load
+    from ..recording.replay import load
 
     rec = load(args.recording)  # refuse bad files before starting a viewer
     if not has_display():

@@ -34,10 +34,11 @@ from typing import Any
 
 import numpy as np
 
-from . import __version__
-from .integrators.base import State
-from .reporters.base import Reporter, Snapshot
-from .scene import SceneError
+from .._version import __version__
+from ..integrators.base import State
+from ..reporters.base import Reporter, Snapshot
+from ..scene import SceneError
+from .format import check_compatible
 
 __all__ = [
     "CheckpointError",
@@ -173,7 +174,7 @@ class Checkpoint:
 
     @property
     def scene(self):
-        from .scene import Scene
+        from ..scene import Scene
 
         return Scene.from_yaml(self.scene_yaml)
 
@@ -235,18 +236,16 @@ def load_checkpoint(path) -> Checkpoint:
             "checksum); refusing to resume"
         )
     version = str(_scalar(arrays, "femld_version", path))
-    from .replay import version_tuple
-
-    if version_tuple(version) > version_tuple(__version__):
-        raise CheckpointError(
-            f"checkpoint {path} was written by femld {version}, which is newer than this femld "
-            f"{__version__}; upgrade femld to resume it"
-        )
     fmt = int(_scalar(arrays, "format", path))
-    if fmt > CK_FORMAT:
-        raise CheckpointError(
-            f"checkpoint {path} has format {fmt}; this femld {__version__} reads <= {CK_FORMAT}"
-        )
+    check_compatible(
+        version,
+        fmt,
+        CK_FORMAT,
+        newer=f"checkpoint {path} was written by femld {{version}}, which is newer than this "
+        "femld {this}; upgrade femld to resume it",
+        layout=f"checkpoint {path} has format {{fmt}}; this femld {{this}} reads <= {{max_fmt}}",
+        error=CheckpointError,
+    )
     ck = Checkpoint(
         path=path,
         scene_yaml=str(_scalar(arrays, "scene_yaml", path)),
@@ -316,7 +315,7 @@ class CheckpointReporter(Reporter):
         self.written: list[int] = []
 
     def start(self, sim, state) -> None:
-        from .reporters.rerun import scene_of
+        from ..reporters.rerun import scene_of
 
         self._rng = state.rng
         self._se = sim.run_spec.sample_every
@@ -419,9 +418,9 @@ def resume(
     the checkpoint step followed by the resumed ones), a path records there, ``False`` records
     nothing.
     """
-    from .api import build_integrator
-    from .reporters.summary import run_summary
-    from .simulation import Simulation
+    from ..api import build_integrator
+    from ..reporters.summary import run_summary
+    from ..simulation import Simulation
 
     t0 = time.perf_counter()
     ck = load_checkpoint(path)
@@ -433,7 +432,7 @@ def resume(
     reporters: list[Reporter] = []
     rr_path = opts.get("rerun") if rerun is None else (None if rerun is False else str(rerun))
     if rr_path:
-        from .reporters.rerun import RerunReporter
+        from ..reporters.rerun import RerunReporter
 
         every = int(rerun_every or opts.get("rerun_every") or 100)
         carry = _carry_frames(Path(rr_path), ck, scene, notes)

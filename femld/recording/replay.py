@@ -18,7 +18,6 @@ checks that every recorded state is bitwise identical.
 from __future__ import annotations
 
 import json
-import re
 import time
 import warnings
 from bisect import bisect_right
@@ -29,9 +28,8 @@ from typing import Any
 
 import numpy as np
 
-from . import __version__
-from .reporters.base import Reporter, Snapshot
-from .reporters.rerun import (
+from ..reporters.base import Reporter, Snapshot
+from ..reporters.rerun import (
     APP_ID,
     E_META,
     E_SCENE,
@@ -41,6 +39,7 @@ from .reporters.rerun import (
     RecordingError,
     import_rerun,
 )
+from .format import check_compatible, version_tuple
 
 __all__ = [
     "Recording",
@@ -52,17 +51,6 @@ __all__ = [
     "plot_recording",
     "version_tuple",
 ]
-
-
-def version_tuple(v: str) -> tuple[int, ...]:
-    """Numeric release part of a version string (``"0.1.0rc1"`` -> ``(0, 1, 0)``)."""
-    m = re.match(r"\s*v?(\d+(?:\.\d+)*)", str(v))
-    if not m:
-        return (0,)
-    parts = [int(p) for p in m.group(1).split(".")]
-    while len(parts) > 1 and parts[-1] == 0:
-        parts.pop()
-    return tuple(parts)
 
 
 @dataclass
@@ -188,7 +176,7 @@ def _read_chunks(path: Path):
 
 def load(path) -> Recording:
     """Read a femld recording (see :class:`Recording`)."""
-    from .scene import Scene
+    from ..scene import Scene
 
     path = Path(path)
     chunks = _read_chunks(path)
@@ -215,16 +203,16 @@ def load(path) -> Recording:
     meta = {n: _static_value(mb, n) for n in mb.schema.names if n != "rerun.controls.RowId"}
     fmt = int(meta.get("format", 0))
     version = str(meta.get("femld_version", "?"))
-    if version_tuple(version) > version_tuple(__version__):
-        raise RecordingError(
-            f"{path} was recorded by femld {version}, which is newer than this femld "
-            f"{__version__}; upgrade femld to read it"
-        )
-    if fmt > FORMAT:
-        raise RecordingError(
-            f"{path} uses recording format {fmt} (femld {version}); this femld {__version__} "
-            f"reads format <= {FORMAT}"
-        )
+    check_compatible(
+        version,
+        fmt,
+        FORMAT,
+        newer=f"{path} was recorded by femld {{version}}, which is newer than this femld "
+        "{this}; upgrade femld to read it",
+        layout=f"{path} uses recording format {{fmt}} (femld {{version}}); this femld {{this}} "
+        "reads format <= {max_fmt}",
+        error=RecordingError,
+    )
     if E_SCENE not in static:
         raise RecordingError(f"{path}: the recording has no stored scene ({E_SCENE})")
     yaml_text = _static_value(static[E_SCENE][1], "TextDocument:text")
@@ -294,8 +282,8 @@ def load(path) -> Recording:
 
 # -- summary -----------------------------------------------------------------------------------
 def _simulation(scene, reporters=(), progress=False, model=None):
-    from .api import build_integrator
-    from .simulation import Simulation
+    from ..api import build_integrator
+    from ..simulation import Simulation
 
     model = scene.compile() if model is None else model
     integ = build_integrator(model, scene.integrator)
@@ -311,9 +299,9 @@ def replay_summary(rec: Recording) -> dict[str, Any]:
     none is); identical to the original summary when ``every`` divides ``run.sample_every``.
     An extra key ``replay`` says what was used.
     """
-    from .integrators.base import State
-    from .observables import evaluate
-    from .reporters.summary import run_summary
+    from ..integrators.base import State
+    from ..observables import evaluate
+    from ..reporters.summary import run_summary
 
     t0 = time.perf_counter()
     sim = _simulation(rec.scene, model=rec.model)
@@ -496,7 +484,7 @@ def plot_recording(rec: Recording, out, n_shapes: int = 5, member: int = 0) -> P
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    from .observables import compile_observables, evaluate
+    from ..observables import compile_observables, evaluate
 
     model = rec.model
     B = rec.q.shape[1]
@@ -509,7 +497,7 @@ def plot_recording(rec: Recording, out, n_shapes: int = 5, member: int = 0) -> P
             vals[k].append(float(np.mean(v)))
     tau = None
     if model.bath is not None:
-        from .timestep import slowest_relaxation_time
+        from ..timestep import slowest_relaxation_time
 
         tau = slowest_relaxation_time(model)
     if tau is not None:
@@ -551,7 +539,7 @@ def plot_recording(rec: Recording, out, n_shapes: int = 5, member: int = 0) -> P
 def _plot_shapes(ax, rec, model, n_shapes, member, tau) -> None:
     import matplotlib.pyplot as plt
 
-    from .reporters.vtu import node_positions
+    from ..reporters.vtu import node_positions
 
     picks = np.unique(np.linspace(0, rec.n_frames - 1, min(n_shapes, rec.n_frames)).astype(int))
     dim = model.dimension

@@ -1,0 +1,91 @@
+"""Command line: ``femld run | solve | validate | sweep | replay | export | resume | plot | view |
+shear | network``.
+
+Every bad scene or option ends with a one-paragraph message naming the field and the fix, exit
+code 2 and no traceback; output paths are checked before any work starts.  A run stopped by
+``SIGINT`` or ``SIGTERM`` writes its partial summary (``"error": "interrupted ..."``) unless
+``--no-partial`` is given and exits with 130 or 143; output cut off by a closed pipe
+(``femld validate scene.yaml | head``) ends quietly with 141.
+
+The command line is the top layer: it imports the library, and no library module imports it.
+One module per command group: :mod:`.run` (run, solve, validate), :mod:`.recording` (replay,
+export, resume, plot, view), :mod:`.sweep` (sweep) and :mod:`.network` (shear, network); the
+conventions they share are in :mod:`.common`.
+"""
+
+from __future__ import annotations
+
+import argparse
+
+from .._version import __version__
+from .common import (
+    OUTPUTS,
+    _interrupted,
+    _load,
+    _print_obs,
+    _write_summary,
+    check_output_path,
+    check_outputs,
+    format_validation_error,
+    run_command,
+)
+from .network import add_network_commands
+from .recording import add_recording_commands
+from .run import add_scene_commands, cmd_run, cmd_solve, cmd_validate, write_displacement
+
+__all__ = [
+    "main",
+    "build_parser",
+    "run_command",
+    "format_validation_error",
+    "check_output_path",
+    "check_outputs",
+    "cmd_run",
+    "cmd_solve",
+    "cmd_validate",
+    "write_displacement",
+    "OUTPUTS",
+    "_interrupted",
+    "_load",
+    "_print_obs",
+    "_write_summary",
+]
+
+#: ``femld --help``: what the program is, in plain text
+DESCRIPTION = (
+    "Finite-element Langevin dynamics of semiflexible filaments and networks:\n"
+    "thermal runs, static solves, parameter sweeps and shear of YAML scenes."
+)
+EPILOG = """\
+typical use:
+  femld validate scene.yaml           check a scene, print time scales and a recommended dt
+  femld run scene.yaml --out DIR      thermal run; DIR/summary.json
+  femld solve scene.yaml --out DIR    zero-temperature equilibrium; DIR/summary.json,
+                                      DIR/displacement.npz and DIR/displacement.vtu
+  femld COMMAND --help                options of one command
+
+exit codes: 0 done, 1 the run failed (non-finite state, no convergence), 2 bad scene or
+option, 130/143 interrupted (SIGINT/SIGTERM), 141 output pipe closed."""
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(
+        prog="femld",
+        description=DESCRIPTION,
+        epilog=EPILOG,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
+    p.add_argument("--version", action="version", version=f"femld {__version__}")
+    sub = p.add_subparsers(dest="command", required=True, metavar="COMMAND")
+    add_scene_commands(sub)
+    from .sweep import add_sweep_command  # lazily: `python -m femld.cli.sweep` runs it
+
+    add_sweep_command(sub)
+    add_recording_commands(sub)
+    add_network_commands(sub)
+    return p
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    return run_command(args.fn, args)

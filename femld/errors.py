@@ -1,0 +1,68 @@
+"""Every error type femld raises on purpose, and the one formatter of pydantic validation
+errors.
+
+This is the bottom layer: it imports nothing from femld, so that the scene, the model, the
+assembly, the solvers, the integrators and the command line can all raise and catch the same
+types without importing each other.  The types are re-exported from the modules that first
+defined them (``femld.scene.SceneError``, ``femld.model.ModelError``,
+``femld.static.ConvergenceError``, ``femld.integrators.base.StabilityError``), so old imports
+keep working.
+"""
+
+from __future__ import annotations
+
+import re
+
+__all__ = [
+    "SceneError",
+    "ModelError",
+    "StabilityError",
+    "ConvergenceError",
+    "format_validation_error",
+]
+
+
+class SceneError(ValueError):
+    """A scene that is valid field by field but cannot be simulated (names the cause and fix)."""
+
+
+class ModelError(SceneError):
+    """The scene is well formed but describes a model that cannot be simulated."""
+
+
+class StabilityError(ModelError):
+    """The requested time step is above the integrator's stability limit."""
+
+
+class ConvergenceError(RuntimeError):
+    """Newton's method did not reach the requested tolerance."""
+
+
+_HINTS = {
+    "greater_than": "give a positive value",
+    "greater_than_equal": "give a value >= the bound",
+    "missing": "add this key",
+    "extra_forbidden": "remove it or check its spelling",
+    "literal_error": "use one of the listed values",
+    "union_tag_invalid": "use one of the listed types",
+    "int_parsing": "give an integer",
+    "float_parsing": "give a number",
+    "finite_number": "give a finite number; .inf and .nan are not accepted",
+    "too_short": "give more entries",
+}
+
+
+_SUBFIELD = re.compile(r"^(filaments|bath|drag|supports|loads)\b[\[.\s]")
+
+
+def format_validation_error(err) -> str:
+    """One readable paragraph per pydantic error: ``field.path: message (fix)``."""
+    parts = []
+    for e in err.errors():
+        loc = ".".join(str(p) for p in e["loc"] if not str(p).startswith("function-"))
+        msg = e["msg"].removeprefix("Value error, ")
+        hint = _HINTS.get(e["type"])
+        # a message that starts with the field below ``loc`` continues its path
+        sep = "." if loc and _SUBFIELD.match(msg) else ": "
+        parts.append(f"{loc or 'scene'}{sep}{msg}" + (f" ({hint})" if hint else ""))
+    return "invalid scene: " + "; ".join(parts)

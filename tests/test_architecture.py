@@ -1,0 +1,127 @@
+"""The layering of the package: the import graph of femld (module- and function-level imports,
+relative ones resolved) has no cycle, and no library module imports the command line."""
+
+from __future__ import annotations
+
+import ast
+from pathlib import Path
+
+import femld
+
+ROOT = Path(femld.__file__).resolve().parent
+
+
+def _modules() -> dict[str, tuple[Path, bool]]:
+    mods = {}
+    for p in ROOT.rglob("*.py"):
+        parts = ["femld", *p.relative_to(ROOT).with_suffix("").parts]
+        is_pkg = parts[-1] == "__init__"
+        if is_pkg:
+            parts = parts[:-1]
+        mods[".".join(parts)] = (p, is_pkg)
+    return mods
+
+
+def import_graph() -> dict[str, set[str]]:
+    """``module -> modules it imports`` over every femld module (each import statement
+    anywhere in the file; ``from pkg import name`` counts as importing ``pkg.name`` when that
+    is a module, else ``pkg``)."""
+    mods = _modules()
+
+    def owner(name: str) -> str | None:
+        while name and name not in mods:
+            name = name.rpartition(".")[0]
+        return name or None
+
+    graph: dict[str, set[str]] = {}
+    for mod, (path, is_pkg) in mods.items():
+        base = mod if is_pkg else mod.rpartition(".")[0]
+        out: set[str | None] = set()
+        for node in ast.walk(ast.parse(path.read_text(), str(path))):
+            if isinstance(node, ast.Import):
+                out.update(owner(a.name) for a in node.names if a.name.split(".")[0] == "femld")
+            elif isinstance(node, ast.ImportFrom):
+                if node.level:
+                    parts = base.split(".")
+                    parts = parts[: len(parts) - (node.level - 1)]
+                    target = ".".join(parts + ([node.module] if node.module else []))
+                else:
+                    target = node.module or ""
+                if target.split(".")[0] != "femld":
+                    continue
+                for a in node.names:
+                    full = f"{target}.{a.name}"
+                    out.add(full if full in mods else owner(target))
+        out.discard(None)
+        out.discard(mod)
+        graph[mod] = out  # type: ignore[assignment]
+    return graph
+
+
+def _cycles(graph: dict[str, set[str]]) -> list[list[str]]:
+    """Strongly connected components with more than one module (Tarjan)."""
+    index: dict[str, int] = {}
+    low: dict[str, int] = {}
+    stack: list[str] = []
+    on: set[str] = set()
+    found: list[list[str]] = []
+
+    def visit(v: str) -> None:
+        index[v] = low[v] = len(index)
+        stack.append(v)
+        on.add(v)
+        for w in sorted(graph[v]):
+            if w not in index:
+                visit(w)
+                low[v] = min(low[v], low[w])
+            elif w in on:
+                low[v] = min(low[v], index[w])
+        if low[v] == index[v]:
+            comp = []
+            while True:
+                w = stack.pop()
+                on.discard(w)
+                comp.append(w)
+                if w == v:
+                    break
+            if len(comp) > 1:
+                found.append(sorted(comp))
+
+    for v in sorted(graph):
+        if v not in index:
+            visit(v)
+    return found
+
+
+def test_graph_sees_the_package():
+    g = import_graph()
+    assert "femld.cli" in g and "femld.errors" in g and "femld.recording.replay" in g
+    assert "femld.scene" in g["femld.model"]  # relative imports are resolved
+    assert "femld.registry" in g["femld.model"]  # `from . import registry` is the module
+
+
+def test_import_graph_is_acyclic():
+    cycles = _cycles(import_graph())
+    assert not cycles, "import cycles: " + "; ".join(" <-> ".join(c) for c in cycles)
+
+
+def test_no_library_module_imports_the_cli():
+    offenders = {
+        m: sorted(t for t in ts if t == "femld.cli" or t.startswith("femld.cli."))
+        for m, ts in import_graph().items()
+        if not (m == "femld.cli" or m.startswith("femld.cli."))
+    }
+    offenders = {m: ts for m, ts in offenders.items() if ts}
+    assert not offenders, f"library modules importing the command line: {offenders}"
+
+
+def test_errors_is_the_bottom_layer():
+    g = import_graph()
+    assert g["femld.errors"] == set()
+    assert g["femld._version"] == set()
+    # no module below the facade imports the facade
+    assert not [m for m, ts in g.items() if "femld" in ts]
+
+
+def test_cycle_finder_finds_a_cycle():
+    assert _cycles({"a": {"b"}, "b": {"a"}, "c": set()}) == [["a", "b"]]
