@@ -16,6 +16,7 @@ from .scene import IntegratorSpec, RunSpec, Scene
 __all__ = [
     "auto_dt",
     "build_integrator",
+    "build_simulation",
     "check_accuracy",
     "run_scene",
     "solve_scene",
@@ -65,15 +66,35 @@ def auto_dt(scene: Scene, model=None, accuracy: float = 0.01) -> Scene:
     return scene.model_copy(update={"integrator": spec.model_copy(update={"dt": dt})})
 
 
-def run_scene(scene: Scene, progress: bool = False, model=None):
-    """Compile and run a scene; returns a :class:`femld.simulation.Result`."""
+def build_simulation(
+    scene: Scene,
+    model=None,
+    reporters=(),
+    progress: bool = False,
+    *,
+    integrator=None,
+    run: RunSpec | None = None,
+    observe=None,
+):
+    """The run set-up every path shares: compile (unless ``model`` is given), build the
+    integrator (unless ``integrator`` is given) and return the :class:`femld.simulation.
+    Simulation` of the scene's ``run`` (or ``run``) sampling the scene's ``observe`` (or
+    ``observe``).  ``femld run``, :func:`run_scene`, checkpoint resume, replay re-simulation,
+    the sweep runner and the shear protocol's thermal levels all start here, so that they start
+    from the same state and step the same way."""
     from .simulation import Simulation
 
     model = scene.compile() if model is None else model
-    integ = build_integrator(model, _require(scene, "integrator"))
-    run: RunSpec = _require(scene, "run")
-    sim = Simulation(model, integ, run, scene.observe, progress=progress)
-    return sim.run()
+    if integrator is None:
+        integrator = build_integrator(model, _require(scene, "integrator"))
+    run = _require(scene, "run") if run is None else run
+    observe = scene.observe if observe is None else observe
+    return Simulation(model, integrator, run, observe, progress=progress, reporters=reporters)
+
+
+def run_scene(scene: Scene, progress: bool = False, model=None, reporters=()):
+    """Compile and run a scene; returns a :class:`femld.simulation.Result`."""
+    return build_simulation(scene, model, reporters, progress).run()
 
 
 def solve_scene(scene: Scene, model=None) -> tuple[np.ndarray, dict[str, Any]]:

@@ -148,10 +148,12 @@ def test_main_cli_wiring_prints_one_line_and_exits_2(tmp_path, monkeypatch, caps
 
 # -- statistics ------------------------------------------------------------------------------------
 def test_point_combines_all_replica_members_from_spawned_streams():
-    """mean and sem over replicas x ensemble members, replica r from SeedSequence.spawn."""
-    from femld.api import build_integrator
+    """mean and sem over replicas x ensemble members, replica r from SeedSequence.spawn; each
+    replica starts as `femld run` does (run.start, here the equilibrium draw), drawn from a
+    start stream of the replica's own."""
+    from femld.api import build_simulation
     from femld.integrators.base import State
-    from femld.simulation import Simulation
+    from femld.start import equilibrium_start
 
     res = run_sweep(spec(replicas=3, vary={"run.seed": [7]}), workers=1, progress=False)
     (s,) = res.summaries.values()
@@ -159,9 +161,11 @@ def test_point_combines_all_replica_members_from_spawned_streams():
     model = scene.compile()
     members = []
     for ss in np.random.SeedSequence(7).spawn(3):
-        sim = Simulation(model, build_integrator(model, scene.integrator), scene.run, scene.observe)
+        sim = build_simulation(scene, model)
         rng = np.random.Generator(np.random.PCG64(ss))
-        r = sim.run(State(q=np.zeros((2, model.n_red)), t=0.0, step=0, rng=rng))
+        start = np.random.SeedSequence(ss.entropy, spawn_key=(*ss.spawn_key, 2**32 - 1))
+        q0 = equilibrium_start(model, 2, np.random.Generator(np.random.PCG64(start)))
+        r = sim.run(State(q=q0, t=0.0, step=0, rng=rng))
         members.extend(r.samples["midpoint_w2"].mean(axis=0))
     m = np.asarray(members)
     o = s["observables"]["midpoint_w2"]
@@ -380,3 +384,44 @@ def test_unbuildable_point_fails_naming_the_point(tmp_path, monkeypatch):
     monkeypatch.setattr(runner, "PREFLIGHT_MAX_ELEMENTS", 0)  # no preflight: the task says so
     with pytest.raises(SceneError, match=msg):
         run_sweep(sp, tmp_path / "o", workers=1, progress=False)
+
+
+# -- a sweep point starts where `femld run` starts ------------------------------------------------
+def _crossed_shear_scene(frame: str) -> dict:
+    """Two crossed filaments welded at the crossing, sheared by gamma = 0.02, no bath:
+    a deterministic relaxation from the affine start."""
+    mat = {"EI": 1.0, "EA": 100.0}
+    return {
+        "model": {
+            "element": "beam2d",
+            "element_options": {"frame": frame},
+            "filaments": [
+                {"id": "a", "points": [[0, 0], [0.5, 0.5], [1, 1]], "element_size": 0.25,
+                 "material": mat},
+                {"id": "b", "points": [[1, 0], [0.5, 0.5], [0, 1]], "element_size": 0.25,
+                 "material": mat},
+            ],
+            "crosslinks": [{"type": "rigid", "nodes": [["a", 3], ["b", 3]]}],
+            "shear": {"gamma": 0.02},
+        },
+        "integrator": {"type": "implicit", "dt": 2e-3},
+        "run": {"t_end": 0.1, "ensemble": 1, "seed": 3, "sample_every": 5},
+        "observe": [{"name": "shear_force"}],
+    }  # fmt: skip
+
+
+@pytest.mark.parametrize("frame", ["fixed", "corotational"])
+def test_sweep_point_equals_femld_run(tmp_path, frame):
+    from femld.cli import main
+
+    scene = _crossed_shear_scene(frame)
+    path = tmp_path / "scene.yaml"
+    path.write_text(yaml.safe_dump(scene))
+    assert main(["run", str(path), "--out", str(tmp_path / "run"), "--quiet"]) == 0
+    ran = json.loads((tmp_path / "run" / "summary.json").read_text())["observables"]
+    sw = {"scene": scene, "vary": {"run.seed": [3]}, "replicas": 1}
+    run_sweep(load_spec(sw), tmp_path / "sweep", workers=1, progress=False)
+    point = json.loads((tmp_path / "sweep" / "points" / "0.json").read_text())
+    key = next(iter(ran))
+    assert abs(ran[key]["mean"]) > 0
+    assert point["observables"][key]["mean"] == pytest.approx(ran[key]["mean"], rel=1e-12)

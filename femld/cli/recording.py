@@ -91,13 +91,9 @@ def recording_reporters(args, scene) -> list:
 def run_recorded(scene, reporters=(), progress: bool = False, warn=None):
     """``femld.run_scene`` with reporters: compile, build the integrator and run; ``warn`` is
     called with each of the simulation's cautions before the run starts."""
-    from ..api import _require, build_integrator
-    from ..simulation import Simulation
+    from ..api import build_simulation
 
-    model = scene.compile()
-    integ = build_integrator(model, _require(scene, "integrator"))
-    run = _require(scene, "run")
-    sim = Simulation(model, integ, run, scene.observe, progress=progress, reporters=reporters)
+    sim = build_simulation(scene, reporters=reporters, progress=progress)
     for w in sim.warnings if warn is not None else ():
         warn(w)
     return sim.run()

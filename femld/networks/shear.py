@@ -217,8 +217,7 @@ def _thermal_level(scene, model, i, q_eq, start, refine, progress, extra=()):
     equilibrium about ``q_eq``) or ``reference`` (:meth:`Model.initial_q`); ``extra`` are bound
     observables sampled besides the plate force.
     """
-    from ..api import build_integrator
-    from ..simulation import Simulation
+    from ..api import build_integrator, build_simulation
     from ..start import initial_states
     from ..static import ConvergenceError
 
@@ -230,7 +229,15 @@ def _thermal_level(scene, model, i, q_eq, start, refine, progress, extra=()):
     )
     integ = build_integrator(model, ispec)
     mean = _MeanDisplacement(level_run.sample_every, run.burn_in)
-    sim = Simulation(model, integ, level_run, ["shear_force"], progress=progress, reporters=[mean])
+    sim = build_simulation(
+        scene,
+        model,
+        [mean],
+        progress,
+        integrator=integ,
+        run=level_run,
+        observe=["shear_force"],
+    )
     sim.observables.extend(extra)
     state = None
     if start == "equilibrium":

@@ -418,9 +418,8 @@ def resume(
     the checkpoint step followed by the resumed ones), a path records there, ``False`` records
     nothing.
     """
-    from ..api import build_integrator
+    from ..api import build_simulation
     from ..reporters.summary import run_summary
-    from ..simulation import Simulation
 
     t0 = time.perf_counter()
     ck = load_checkpoint(path)
@@ -428,7 +427,6 @@ def resume(
     notes: list[str] = []
     opts = dict(ck.options)
     model = scene.compile()
-    integ = build_integrator(model, scene.integrator)
     reporters: list[Reporter] = []
     rr_path = opts.get("rerun") if rerun is None else (None if rerun is False else str(rerun))
     if rr_path:
@@ -440,7 +438,7 @@ def resume(
         reporters.append(RerunReporter(rr_path, every, scene=scene, carry=carry))
     ck_every = int(checkpoint_every or opts.get("checkpoint_every") or 10000)
     reporters.insert(0, CheckpointReporter(ck.path, ck_every, scene=scene, options=opts, resume=ck))
-    sim = Simulation(model, integ, scene.run, scene.observe, progress=progress, reporters=reporters)
+    sim = build_simulation(scene, model, reporters, progress)
     state = ck.state()
     if state.q.shape != (scene.run.ensemble, model.n_red):
         raise CheckpointError(

@@ -282,14 +282,9 @@ def load(path) -> Recording:
 
 # -- summary -----------------------------------------------------------------------------------
 def _simulation(scene, reporters=(), progress=False, model=None):
-    from ..api import build_integrator
-    from ..simulation import Simulation
+    from ..api import build_simulation
 
-    model = scene.compile() if model is None else model
-    integ = build_integrator(model, scene.integrator)
-    return Simulation(
-        model, integ, scene.run, scene.observe, progress=progress, reporters=reporters
-    )
+    return build_simulation(scene, model, reporters, progress)
 
 
 def replay_summary(rec: Recording) -> dict[str, Any]:

@@ -89,15 +89,35 @@ class ReplicaStreams:
         raise _Unfoldable(f"the integrator uses rng.{name}, which folded replicas do not provide")
 
 
-def _simulate(scene, model, integ, gens, width):
-    from ..integrators.base import State
-    from ..simulation import Simulation
+def _start_q(scene, model, seqs, width: int) -> np.ndarray | None:
+    """The members' start, as the Simulation of ``femld run`` starts (``run.start``): None for
+    :meth:`Model.initial_q`, else an equilibrium draw of ``width`` members per replica from a
+    stream of that replica's own (so the draw does not depend on how replicas are folded)."""
+    from ..start import equilibrium_start
 
+    start = scene.run.start or ("equilibrium" if model.bath is not None else None)
+    if start != "equilibrium":
+        return None
+    draws = []
+    for ss in seqs:
+        start_seq = np.random.SeedSequence(ss.entropy, spawn_key=(*ss.spawn_key, 2**32 - 1))
+        draws.append(
+            equilibrium_start(model, width, np.random.Generator(np.random.PCG64(start_seq)))
+        )
+    return np.concatenate(draws)
+
+
+def _simulate(scene, model, integ, seqs, width):
+    from ..api import build_simulation
+
+    gens = [np.random.Generator(np.random.PCG64(s)) for s in seqs]
     B = len(gens) * width
     run = scene.run.model_copy(update={"ensemble": B})
-    sim = Simulation(model, integ, run, scene.observe)
-    rng = gens[0] if len(gens) == 1 else ReplicaStreams(gens, width)
-    state = State(q=np.zeros((B, model.n_red)), t=0.0, step=0, rng=rng)
+    sim = build_simulation(scene, model, integrator=integ, run=run)
+    start = sim.start
+    state = sim.initial_state(_start_q(scene, model, seqs, width))
+    sim.start = start  # the scene's own start, drawn per replica
+    state.rng = gens[0] if len(gens) == 1 else ReplicaStreams(gens, width)
     return sim.run(state)
 
 
@@ -140,9 +160,6 @@ def run_task(task: dict[str, Any]) -> dict[str, Any]:
     seqs = np.random.SeedSequence(int(task["seed"])).spawn(int(task["replicas"]))
     seqs = seqs[first : first + count]
 
-    def gens(ss):
-        return [np.random.Generator(np.random.PCG64(s)) for s in ss]
-
     out: dict[str, Any] = {
         "index": task["index"],
         "first": first,
@@ -152,9 +169,9 @@ def run_task(task: dict[str, Any]) -> dict[str, Any]:
     }
     try:
         try:
-            results = [_simulate(scene, model, integ, gens(seqs), width)]
+            results = [_simulate(scene, model, integ, seqs, width)]
         except _Unfoldable:
-            results = [_simulate(scene, model, integ, gens([s]), width) for s in seqs]
+            results = [_simulate(scene, model, integ, [s], width) for s in seqs]
     except NonFiniteError as e:
         out.update(members={}, n_samples={}, batch_sem={}, steps=int(e.result.summary["steps"]))
         out.update(error=str(e), wall_s=time.perf_counter() - t0)
