@@ -335,7 +335,13 @@ class Simulation:
                 steps.append(st.step)
             if due:
                 snap = Snapshot(
-                    step=st.step, t=st.t, q=st.q, x=x, observables=vals, accepted=st.accepted
+                    step=st.step,
+                    t=st.t,
+                    q=st.q,
+                    x=x,
+                    observables=vals,
+                    accepted=st.accepted,
+                    extra=st.extra,
                 )
                 for r in due:
                     r.report(self, snap)

@@ -8,7 +8,7 @@ time, the step count and its own ``numpy.random.Generator``; nothing else is hid
 from __future__ import annotations
 
 from abc import ABC, abstractmethod
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Any, ClassVar
 
 import numpy as np
@@ -36,6 +36,11 @@ class State:
         Moves accepted by each member since ``t = 0`` (Metropolis-adjusted integrators; None
         for the others).  Part of the state: checkpoints store it, so a resumed run reports
         the same acceptance as the uninterrupted one.
+    extra : dict of str to ndarray
+        Whatever else an integrator carries from step to step (e.g. ``implicit`` with
+        ``tangent: shared`` keeps the state its shared tangent was linearised about).  Part of
+        the state: checkpoints store every entry, so that a run split at any step, or resumed
+        from a checkpoint, repeats the uninterrupted run bitwise.
     """
 
     q: np.ndarray
@@ -43,6 +48,7 @@ class State:
     step: int
     rng: np.random.Generator
     accepted: np.ndarray | None = None
+    extra: dict[str, np.ndarray] = field(default_factory=dict)
 
     @classmethod
     def initial(cls, model, ensemble: int, seed: int, q0: np.ndarray | None = None) -> State:

@@ -98,6 +98,7 @@ class Implicit(Integrator):
         self.tangent_every = int(tangent_every)
         self._shared_lu = None
         self._shared_step = -1
+        self._shared_q = None
         if not 0.5 <= float(theta) <= 1.0:
             raise ModelError(
                 f"integrator.theta = {theta}; the implicit theta-method needs 0.5 <= theta <= 1 "
@@ -263,9 +264,32 @@ class Implicit(Integrator):
             q = q + self._lu.solve(rhs).T
         return State(q=q, t=(state.step + n) * self.dt, step=state.step + n, rng=rng)
 
-    def _factor_shared(self, q: np.ndarray, step: int) -> None:
-        """Factorise ``C + w K_t(mean q)`` once for the whole ensemble."""
-        qm = q.mean(axis=0, keepdims=True)
+    #: :attr:`State.extra` key of the state the shared tangent is linearised about
+    SHARED_KEY = "implicit_shared_tangent_q"
+
+    def _shared_factor_for(self, q: np.ndarray, step: int, extra: dict) -> None:
+        """Make the cached shared factorisation the one this step uses.
+
+        The tangent is refreshed at absolute steps that are multiples of ``tangent_every``
+        (about the ensemble mean there) and in between it is the one about
+        ``extra[SHARED_KEY]``, the mean state of the latest refresh: the factorisation is a
+        function of the state, so a run split at any step, or resumed from a checkpoint,
+        takes the same steps as the uninterrupted run.  A state without that entry (a run
+        started off a refresh step) refreshes at once."""
+        qm = extra.get(self.SHARED_KEY)
+        if step % self.tangent_every == 0 or qm is None:
+            qm = q.mean(axis=0, keepdims=True)
+            extra[self.SHARED_KEY] = qm
+        elif self._shared_lu is not None and self._shared_q is qm:
+            return
+        elif self._shared_lu is not None and np.array_equal(self._shared_q, qm):
+            self._shared_q = qm
+            return
+        self._factor_shared(qm, step)
+        self._shared_q = qm
+
+    def _factor_shared(self, qm: np.ndarray, step: int) -> None:
+        """Factorise ``C + w K_t(qm)`` once for the whole ensemble."""
         w = self._w
         if self.dense:
             A = self._C + w[:, None] * self._ta.dense(qm)[0]
@@ -299,6 +323,7 @@ class Implicit(Integrator):
 
     def _advance_nonlinear_steps(self, state: State, n: int) -> State:
         q, rng = state.q, state.rng
+        extra = dict(state.extra)
         B = q.shape[0]
         w, rw = self._w, self._rhs_w
         for k in range(n):
@@ -308,13 +333,12 @@ class Implicit(Integrator):
                 # the force overflowed at a finite but runaway state: the step would give NaN
                 # there, and the solves below refuse non-finite input; stop at that step
                 q = np.where(np.isfinite(rhs), q + 0.0 * rhs, np.nan)
-                return State(q=q, t=(step + 1) * self.dt, step=step + 1, rng=rng)
+                return State(q=q, t=(step + 1) * self.dt, step=step + 1, rng=rng, extra=extra)
             if self.noisy:
                 z = rng.standard_normal((B, self.n_random))
                 rhs += z @ self._Sd.T if self.dense else (self._Sd @ z.T).T
             if self.shared:
-                if self._shared_lu is None or step - self._shared_step >= self.tangent_every:
-                    self._factor_shared(q, step)
+                self._shared_factor_for(q, step, extra)
                 dq = self._solve_shared(rhs)
             elif self.dense:
                 A = self._C + w[:, None] * self._ta.dense(q)
@@ -333,5 +357,5 @@ class Implicit(Integrator):
             if not np.isfinite(q).all():
                 # stop at the step that diverged: the next factorisation would refuse the
                 # non-finite tangent, and the caller reports this state
-                return State(q=q, t=(step + 1) * self.dt, step=step + 1, rng=rng)
-        return State(q=q, t=(state.step + n) * self.dt, step=state.step + n, rng=rng)
+                return State(q=q, t=(step + 1) * self.dt, step=step + 1, rng=rng, extra=extra)
+        return State(q=q, t=(state.step + n) * self.dt, step=state.step + n, rng=rng, extra=extra)

@@ -52,6 +52,8 @@ __all__ = [
 
 #: checkpoint layout version; readers refuse a newer one
 CK_FORMAT = 1
+#: checkpoint entries holding :attr:`State.extra` (the integrator's own state)
+EXTRA_PREFIX = "extra__"
 
 
 class CheckpointError(SceneError):
@@ -170,6 +172,7 @@ class Checkpoint:
     samples_sha256: str
     options: dict[str, Any] = field(default_factory=dict)
     accepted: np.ndarray | None = None  #: accepted moves per member (Metropolis integrators)
+    extra: dict[str, np.ndarray] = field(default_factory=dict)  #: the integrator's own state
     _samples: bytes = b""
 
     @property
@@ -187,6 +190,7 @@ class Checkpoint:
             step=self.step,
             rng=_rng_from_state(self.rng_state),
             accepted=acc,
+            extra={k: v.copy() for k, v in self.extra.items()},
         )
 
     @property
@@ -259,6 +263,11 @@ def load_checkpoint(path) -> Checkpoint:
         samples_sha256=str(_scalar(arrays, "samples_sha256", path)),
         options=json.loads(str(_scalar(arrays, "options", path))),
         accepted=np.asarray(arrays["accepted"], np.int64) if "accepted" in arrays else None,
+        extra={
+            k.removeprefix(EXTRA_PREFIX): np.asarray(v)
+            for k, v in arrays.items()
+            if k.startswith(EXTRA_PREFIX)
+        },
     )
     sp = samples_path(path)
     n = ck.samples_rows * ck.row_len * 8
@@ -391,6 +400,8 @@ class CheckpointReporter(Reporter):
         }
         if snap.accepted is not None:  # the accept/reject count is part of the state
             arrays["accepted"] = np.array(snap.accepted, np.int64)
+        for k, v in (snap.extra or {}).items():  # and so is the integrator's own state
+            arrays[EXTRA_PREFIX + k] = np.array(v)
         _write_atomic(self.path, arrays)
         self.written.append(int(snap.step))
 

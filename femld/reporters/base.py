@@ -39,6 +39,8 @@ class Snapshot:
     x: np.ndarray
     observables: dict[str, np.ndarray] = field(default_factory=dict)
     accepted: np.ndarray | None = None
+    #: the integrator's own state (:attr:`femld.integrators.base.State.extra`)
+    extra: dict = field(default_factory=dict)
 
 
 class Reporter:
