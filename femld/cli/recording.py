@@ -136,7 +136,9 @@ def cmd_export(args) -> int:
     try:
         import meshio  # noqa: F401
     except ImportError:
-        raise SceneError("VTU export needs meshio: pip install 'femld[record]'") from None
+        raise SceneError(
+            "VTU export needs meshio (a femld dependency): pip install meshio"
+        ) from None
     if not 0 <= args.member < rec.q.shape[1]:
         raise SceneError(
             f"--member {args.member}: the recording has ensemble members "

@@ -117,7 +117,7 @@ def cmd_solve(args) -> int:
         print(f"summary: {dest}")
         print("displacement: " + ", ".join(str(f) for f in files))
         if len(files) == 1:
-            print("  (displacement.vtu needs meshio: pip install 'femld[record]')")
+            print("  (displacement.vtu needs meshio: pip install meshio (a dependency of femld))")
     return 0
 
 

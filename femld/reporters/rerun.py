@@ -1,4 +1,4 @@
-"""Trajectory recordings in rerun's ``.rrd`` format (``rerun-sdk`` 0.41, extra ``femld[record]``).
+"""Trajectory recordings in rerun's ``.rrd`` format (``rerun-sdk`` 0.41, a core dependency).
 
 ``RerunReporter(path, every=100)`` writes one recording per run.  What it holds:
 
@@ -86,7 +86,7 @@ def import_rerun():
         import rerun.chunk  # noqa: F401
     except ImportError:
         raise RecordingError(
-            "recording needs the rerun SDK: pip install 'femld[record]' (rerun-sdk 0.41)"
+            "recording needs the rerun SDK (a femld dependency): pip install 'rerun-sdk~=0.41.0'"
         ) from None
     return rr
 
