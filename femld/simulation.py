@@ -33,7 +33,7 @@ from typing import Any
 
 import numpy as np
 
-from . import __version__
+from ._version import __version__
 from .integrators.base import Integrator, State
 from .observables import compile_observables, evaluate
 from .reporters.base import Snapshot
@@ -335,7 +335,13 @@ class Simulation:
                 steps.append(st.step)
             if due:
                 snap = Snapshot(
-                    step=st.step, t=st.t, q=st.q, x=x, observables=vals, accepted=st.accepted
+                    step=st.step,
+                    t=st.t,
+                    q=st.q,
+                    x=x,
+                    observables=vals,
+                    accepted=st.accepted,
+                    extra=st.extra,
                 )
                 for r in due:
                     r.report(self, snap)

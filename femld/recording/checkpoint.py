@@ -34,10 +34,11 @@ from typing import Any
 
 import numpy as np
 
-from . import __version__
-from .integrators.base import State
-from .reporters.base import Reporter, Snapshot
-from .scene import SceneError
+from .._version import __version__
+from ..integrators.base import State
+from ..reporters.base import Reporter, Snapshot
+from ..scene import SceneError
+from .format import check_compatible
 
 __all__ = [
     "CheckpointError",
@@ -51,6 +52,8 @@ __all__ = [
 
 #: checkpoint layout version; readers refuse a newer one
 CK_FORMAT = 1
+#: checkpoint entries holding :attr:`State.extra` (the integrator's own state)
+EXTRA_PREFIX = "extra__"
 
 
 class CheckpointError(SceneError):
@@ -169,11 +172,12 @@ class Checkpoint:
     samples_sha256: str
     options: dict[str, Any] = field(default_factory=dict)
     accepted: np.ndarray | None = None  #: accepted moves per member (Metropolis integrators)
+    extra: dict[str, np.ndarray] = field(default_factory=dict)  #: the integrator's own state
     _samples: bytes = b""
 
     @property
     def scene(self):
-        from .scene import Scene
+        from ..scene import Scene
 
         return Scene.from_yaml(self.scene_yaml)
 
@@ -186,6 +190,7 @@ class Checkpoint:
             step=self.step,
             rng=_rng_from_state(self.rng_state),
             accepted=acc,
+            extra={k: v.copy() for k, v in self.extra.items()},
         )
 
     @property
@@ -235,18 +240,16 @@ def load_checkpoint(path) -> Checkpoint:
             "checksum); refusing to resume"
         )
     version = str(_scalar(arrays, "femld_version", path))
-    from .replay import version_tuple
-
-    if version_tuple(version) > version_tuple(__version__):
-        raise CheckpointError(
-            f"checkpoint {path} was written by femld {version}, which is newer than this femld "
-            f"{__version__}; upgrade femld to resume it"
-        )
     fmt = int(_scalar(arrays, "format", path))
-    if fmt > CK_FORMAT:
-        raise CheckpointError(
-            f"checkpoint {path} has format {fmt}; this femld {__version__} reads <= {CK_FORMAT}"
-        )
+    check_compatible(
+        version,
+        fmt,
+        CK_FORMAT,
+        newer=f"checkpoint {path} was written by femld {{version}}, which is newer than this "
+        "femld {this}; upgrade femld to resume it",
+        layout=f"checkpoint {path} has format {{fmt}}; this femld {{this}} reads <= {{max_fmt}}",
+        error=CheckpointError,
+    )
     ck = Checkpoint(
         path=path,
         scene_yaml=str(_scalar(arrays, "scene_yaml", path)),
@@ -260,6 +263,11 @@ def load_checkpoint(path) -> Checkpoint:
         samples_sha256=str(_scalar(arrays, "samples_sha256", path)),
         options=json.loads(str(_scalar(arrays, "options", path))),
         accepted=np.asarray(arrays["accepted"], np.int64) if "accepted" in arrays else None,
+        extra={
+            k.removeprefix(EXTRA_PREFIX): np.asarray(v)
+            for k, v in arrays.items()
+            if k.startswith(EXTRA_PREFIX)
+        },
     )
     sp = samples_path(path)
     n = ck.samples_rows * ck.row_len * 8
@@ -316,7 +324,7 @@ class CheckpointReporter(Reporter):
         self.written: list[int] = []
 
     def start(self, sim, state) -> None:
-        from .reporters.rerun import scene_of
+        from ..reporters.rerun import scene_of
 
         self._rng = state.rng
         self._se = sim.run_spec.sample_every
@@ -392,6 +400,8 @@ class CheckpointReporter(Reporter):
         }
         if snap.accepted is not None:  # the accept/reject count is part of the state
             arrays["accepted"] = np.array(snap.accepted, np.int64)
+        for k, v in (snap.extra or {}).items():  # and so is the integrator's own state
+            arrays[EXTRA_PREFIX + k] = np.array(v)
         _write_atomic(self.path, arrays)
         self.written.append(int(snap.step))
 
@@ -419,9 +429,8 @@ def resume(
     the checkpoint step followed by the resumed ones), a path records there, ``False`` records
     nothing.
     """
-    from .api import build_integrator
-    from .reporters.summary import run_summary
-    from .simulation import Simulation
+    from ..api import build_simulation
+    from ..reporters.summary import run_summary
 
     t0 = time.perf_counter()
     ck = load_checkpoint(path)
@@ -429,11 +438,10 @@ def resume(
     notes: list[str] = []
     opts = dict(ck.options)
     model = scene.compile()
-    integ = build_integrator(model, scene.integrator)
     reporters: list[Reporter] = []
     rr_path = opts.get("rerun") if rerun is None else (None if rerun is False else str(rerun))
     if rr_path:
-        from .reporters.rerun import RerunReporter
+        from ..reporters.rerun import RerunReporter
 
         every = int(rerun_every or opts.get("rerun_every") or 100)
         carry = _carry_frames(Path(rr_path), ck, scene, notes)
@@ -441,7 +449,7 @@ def resume(
         reporters.append(RerunReporter(rr_path, every, scene=scene, carry=carry))
     ck_every = int(checkpoint_every or opts.get("checkpoint_every") or 10000)
     reporters.insert(0, CheckpointReporter(ck.path, ck_every, scene=scene, options=opts, resume=ck))
-    sim = Simulation(model, integ, scene.run, scene.observe, progress=progress, reporters=reporters)
+    sim = build_simulation(scene, model, reporters, progress)
     state = ck.state()
     if state.q.shape != (scene.run.ensemble, model.n_red):
         raise CheckpointError(
