@@ -22,7 +22,7 @@ from pathlib import Path
 import numpy as np
 from network_common import mode_parser, paper_network, paper_scene, settings
 
-from femld.networks.shear import regime_transitions, strain_sweep
+from femld.networks.shear import ShearTable, regime_transitions, strain_sweep
 
 PANELS = (
     ("ATP-120nm", "(a) L = 120 nm: EI/(kT L) = 100, EA L/kT = 1e6"),
@@ -87,13 +87,13 @@ def plot_panel(ax, table, title):
             label="with noise, tau < 0 (|tau| shown)",
         )
     tr = regime_transitions(table)
-    for key, lab in (("I_II", "I | II"), ("II_III", "II | III")):
+    for key, lab, y in (("I_II", "I | II", 0.97), ("II_III", "II | III", 0.84)):
         if np.isfinite(tr[key]):
             gk = np.interp(tr[key], ath, g)
             ax.axvline(gk, color="0.5", ls="--", lw=0.8)
             ax.annotate(
                 f"{lab}\ntau/G0 = {tr[key]:.3g}",
-                (gk, 0.97),
+                (gk, y),
                 xycoords=("data", "axes fraction"),
                 xytext=(3, 0),
                 textcoords="offset points",
@@ -110,7 +110,9 @@ def plot_panel(ax, table, title):
 
 
 def main(argv=None):
-    args = mode_parser(__doc__, "figures/network_fig7.png").parse_args(argv)
+    ap = mode_parser(__doc__, "figures/network_fig7.png")
+    ap.add_argument("--replot", action="store_true", help="re-plot the tables of <out>.*.json")
+    args = ap.parse_args(argv)
     import matplotlib
 
     matplotlib.use("Agg")
@@ -122,6 +124,12 @@ def main(argv=None):
     fig, axes = plt.subplots(1, 2, figsize=(12, 5))
     for ax, (material, title) in zip(axes, PANELS, strict=True):
         t0 = time.perf_counter()
+        dest = out.with_suffix(f".{material}.json")
+        if args.replot:  # the tables this script wrote before
+            table = ShearTable.from_json(dest.read_text())
+            plot_panel(ax, table, title)
+            print(f"{material}: re-plotted from {dest}")
+            continue
         table = sweep(material, cfg)
         wall = time.perf_counter() - t0
         tr = plot_panel(ax, table, title)
@@ -131,7 +139,6 @@ def main(argv=None):
         )
         print(table.format())
         print(f"{material}: transitions tau/G0: I->II {tr['I_II']:.3g}, II->III {tr['II_III']:.3g}")
-        dest = out.with_suffix(f".{material}.json")
         data = json.loads(table.to_json())
         data["transitions"] = tr
         data["wall_s"] = wall

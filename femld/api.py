@@ -141,16 +141,15 @@ def validate_scene(scene: Scene) -> list[str]:
             f"time scales: tau_1 = {ts.tau_1:.6g} (slowest mode), explicit stability limit "
             f"2/lambda_max = {ts.explicit_limit:.6g} = {ts.explicit_limit / ts.tau_1:.3g} tau_1"
         )
-        rules = [("euler-maruyama", 0.5), ("implicit", 0.5), ("implicit", 1.0)]
-        if model.bath is not None:
-            rules.append(("metropolis", None))
-        for name, th in rules:
-            dt, rule = recommend_dt(model, name, 0.01, th, scales=ts)
-            label = name if th is None or name == "euler-maruyama" else f"{name} theta={th:g}"
-            lines.append(
-                f"recommended dt for 1 % accuracy, {label}: {dt:.3g} ({dt / ts.tau_1:.3g} "
-                f"tau_1; {rule})"
-            )
+        # every registered integrator lists the settings it recommends a dt for
+        for name in registry.integrators.names():
+            cls = registry.integrators.get(name)
+            for label, opts in cls.dt_variants(model):
+                dt, rule = recommend_dt(model, name, 0.01, opts.get("theta"), scales=ts)
+                lines.append(
+                    f"recommended dt for 1 % accuracy, {label}: {dt:.3g} ({dt / ts.tau_1:.3g} "
+                    f"tau_1; {rule})"
+                )
     if scene.integrator is not None:
         integ = build_integrator(model, scene.integrator)
         lines += integ.describe()

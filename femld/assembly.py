@@ -90,9 +90,7 @@ class ForceEvaluator:
         # the external load alone: the prescribed displacements x0 enter through the element
         # DOFs (``c`` below); ``model.f`` of a linear model already holds ``-P^T K x0``
         self.f = np.asarray(model.P.T @ model.f_full)
-        self.quadratic = getattr(el, "quadratic_strain", True) and (
-            el.EA is None or getattr(el, "membrane", None) == "averaged"
-        )
+        self.quadratic = el.quadratic_strain and (el.EA is None or el.membrane == "averaged")
         if not self.quadratic:
             return
         Kb = _block_diag(el.bending_stiffness())
@@ -204,7 +202,7 @@ class CondensedForce(ForceEvaluator):
         F = np.asarray(fast, dtype=np.int64)
         S = np.setdiff1d(np.arange(n), F)
         self.fast, self.slow = F, S
-        self.generic = not getattr(model.elements, "quadratic_strain", True)
+        self.generic = not model.elements.quadratic_strain
         if self.generic:
             if model.elements.EA is None:
                 raise ValueError("condensation needs extensible elements (material.EA)")
@@ -562,12 +560,13 @@ class TangentAssembler:
         )
         self.n = n
         self.fe = ForceEvaluator(model)
-        # element DOF positions that reach the block: an element type that can compute only
-        # those columns of its tangent (tangent_stiffness_columns) is asked for them alone
+        # element DOF positions that reach the block: the element is asked for those columns
+        # of its tangent alone (ElementBatch.tangent_stiffness_columns; a type may compute
+        # only them)
         self.columns = None
         if dofs is not None:
             pos = np.unique(np.flatnonzero(np.diff(G.indptr) > 0) % k)
-            if len(pos) < k and hasattr(model.elements, "tangent_stiffness_columns"):
+            if len(pos) < k:
                 self.columns = pos
 
     def element_tangents(self, q: np.ndarray) -> np.ndarray:

@@ -156,8 +156,8 @@ class Model:
         # optional material fields that every filament gives reach the element as arrays
         extra: dict[str, list[np.ndarray]] = {
             key: []
-            for key in ("GJ", "twist_bend")
-            if all(getattr(f.material, key) is not None for f in spec.filaments)
+            for key in ecls.material_fields
+            if all(getattr(f.material, key, None) is not None for f in spec.filaments)
         }
         for fi, fil in enumerate(spec.filaments):
             Xf = mesh_nodes(fil)

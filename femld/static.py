@@ -52,7 +52,7 @@ def solve_static(model, q0=None, tol: float = 1e-10, max_iter: int = 50) -> Stat
     f = model.f
     scale = max(np.linalg.norm(f), np.linalg.norm(internal_force(model, np.zeros_like(q))), 1e-300)
     eq = None
-    if len(model.axial_dofs) and not getattr(model.elements, "quadratic_strain", True):
+    if len(model.axial_dofs) and not model.elements.quadratic_strain:
         from .assembly import FastEquilibrium
 
         # co-rotational frame: the energy is not quadratic in the stiff axial DOFs, and a

@@ -29,6 +29,7 @@ import numpy as np
 import scipy.linalg as sla
 
 __all__ = [
+    "explicit_rule",
     "TimeScales",
     "time_scales",
     "recommend_dt",
@@ -136,26 +137,21 @@ def recommend_dt(
     model,
     integrator: str,
     accuracy: float = 0.01,
-    theta: float = 0.5,
+    theta: float | None = 0.5,
     scales: TimeScales | None = None,
 ) -> tuple[float, str]:
-    """Recommended ``dt`` and the rule that set it (see module docstring)."""
+    """Recommended ``dt`` and the rule that set it: the integrator's own
+    :meth:`~femld.integrators.base.Integrator.recommended_dt` (see module docstring)."""
     from . import registry
 
     ts = scales or time_scales(model)
     cls = registry.integrators.get(integrator)
-    own = getattr(cls, "recommended_dt", None)
-    if own is not None:  # an integrator with its own rule (e.g. metropolis: a pilot run)
-        return own(model, accuracy=accuracy, theta=theta, scales=ts)
-    l1 = ts.lambda_min
-    explicit = min(2 * accuracy / l1, 0.5 * ts.explicit_limit)
-    if integrator in ("euler-maruyama", "finite-axial-drag"):
-        rule = "half the stability limit" if explicit < 2 * accuracy / l1 else "variance bias"
-        return explicit, rule
-    if integrator == "implicit":
-        if not model.linear:
-            return explicit, "explicit rule (nonlinear bias set by the stretching coupling)"
-        if theta == 0.5:
-            return float(np.sqrt(12 * accuracy) / l1), "slowest-mode decay rate (theta = 1/2)"
-        return min(accuracy / ((theta - 0.5) * l1), 2 * accuracy / l1), "theta bias"
-    raise ValueError(f"no time-step rule for integrator {integrator!r}")
+    return cls.recommended_dt(model, accuracy=accuracy, theta=theta, scales=ts)
+
+
+def explicit_rule(ts: TimeScales, accuracy: float) -> tuple[float, str]:
+    """The explicit step's ``dt``: the variance bias ``1/(1 - lambda dt/2)`` of the slowest mode
+    below ``accuracy``, and never above half the stability limit ``2/lambda_max``."""
+    bias = 2 * accuracy / ts.lambda_min
+    dt = min(bias, 0.5 * ts.explicit_limit)
+    return dt, ("half the stability limit" if dt < bias else "variance bias")

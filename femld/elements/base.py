@@ -86,10 +86,34 @@ class ElementBatch(ABC):
             for k, v in (material or {}).items()
         }
 
+    # -- capabilities the model and the solvers ask for (a plugin overrides what differs) -------
+    #: further per-element material fields (scene ``material`` keys beyond EI and EA) that this
+    #: type reads, e.g. ``("GJ", "twist_bend")``; the model passes exactly these when every
+    #: filament gives them, as arrays (n_el,) in ``self.material``
+    material_fields: ClassVar[tuple[str, ...]] = ()
+    #: membrane strain of the stretching energy: ``"averaged"`` (element-averaged, the solvers'
+    #: closed-form condensation applies), ``"full"`` (pointwise) or None (no stretching term)
+    membrane: str | None = None
+
     @property
     def nonlinear(self) -> bool:
         """True when the elements carry stretching with the von Karman strain."""
         return self.EA is not None
+
+    @property
+    def quadratic_strain(self) -> bool:
+        """True when :meth:`axial_strain` is exactly a quadratic polynomial of the element DOFs
+        (the fixed frame's von Karman strain): the solvers read it off once and condense the
+        drag-free DOFs in closed form.  False (a co-rotational frame): they call the element
+        methods and solve the fast-DOF equilibrium by Newton's method."""
+        return True
+
+    def tangent_stiffness_columns(self, xe: np.ndarray, columns) -> np.ndarray:
+        """:meth:`tangent_stiffness` where only the element DOF positions ``columns`` are needed
+        (the solvers' fast-DOF block): entries in those rows and columns must be exact, the
+        others may be anything.  The default computes the whole tangent; a type whose tangent
+        is expensive computes only those columns."""
+        return self.tangent_stiffness(xe)
 
     # -- geometry ------------------------------------------------------------------------------
     @abstractmethod

@@ -128,6 +128,8 @@ class Beam2DTwistBend(Beam2D):
 
     name: ClassVar[str] = "beam2d-twistbend"
     option_names: ClassVar[tuple[str, ...]] = Beam2D.option_names + ("twist",)
+    #: torsional rigidity and twist-bend coupling of the scene's material (Eq. 20)
+    material_fields: ClassVar[tuple[str, ...]] = ("GJ", "twist_bend")
 
     def __init__(self, X1, X2, EI, EA, options=None, material=None):
         n = np.asarray(X1).shape[0]

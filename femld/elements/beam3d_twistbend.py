@@ -108,6 +108,8 @@ class Beam3DTwistBend(Beam3D):
 
     name: ClassVar[str] = "beam3d-twistbend"
     option_names: ClassVar[tuple[str, ...]] = Beam3D.option_names + ("coupling_axis",)
+    #: torsional rigidity and twist-bend coupling of the scene's material (Eq. 20)
+    material_fields: ClassVar[tuple[str, ...]] = ("GJ", "twist_bend")
 
     def __init__(self, X1, X2, EI, EA, options=None, material=None):
         n = np.asarray(X1).shape[0]

@@ -99,6 +99,23 @@ class Integrator(ABC):
         cls.check_options(spec.options)
         return cls(model, spec.dt, **spec.options)
 
+    @classmethod
+    def recommended_dt(
+        cls, model, accuracy: float = 0.01, theta: float | None = None, scales=None
+    ) -> tuple[float, str]:
+        """Recommended ``dt`` for relative accuracy ``accuracy`` on the slowest mode and the rule
+        that set it (``femld validate``, ``--dt auto``); ``scales`` are the model's
+        :class:`femld.timestep.TimeScales`.  An integrator without a rule says so."""
+        raise ModelError(
+            f"integrator {cls.name!r} has no time-step rule; give integrator.dt explicitly"
+        )
+
+    @classmethod
+    def dt_variants(cls, model) -> list[tuple[str, dict[str, Any]]]:
+        """The settings ``(label, options)`` that ``femld validate`` lists a recommended dt for
+        on ``model`` (none by default)."""
+        return []
+
     def stability_limit(self) -> float | None:
         """Largest stable ``dt`` (None if unconditionally stable)."""
         return None

@@ -56,7 +56,7 @@ __all__ = ["EulerMaruyama", "explicit_stability_limit"]
 
 
 def _quadratic_strain(model) -> bool:
-    return bool(getattr(model.elements, "quadratic_strain", True))
+    return bool(model.elements.quadratic_strain)
 
 
 def explicit_stability_limit(K, C) -> float:
@@ -238,6 +238,18 @@ class EulerMaruyama(Integrator):
 
     def stability_limit(self) -> float:
         return self._limit
+
+    @classmethod
+    def recommended_dt(cls, model, accuracy=0.01, theta=None, scales=None):
+        """Variance bias ``1/(1 - lambda dt/2)`` of the slowest mode below ``accuracy``, and at
+        most half the stability limit."""
+        from ..timestep import explicit_rule, time_scales
+
+        return explicit_rule(scales or time_scales(model), accuracy)
+
+    @classmethod
+    def dt_variants(cls, model):
+        return [(cls.name, {})]
 
     def step(self, state: State) -> State:
         return self.advance(state, 1)

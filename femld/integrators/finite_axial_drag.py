@@ -31,6 +31,12 @@ class FiniteAxialDrag(EulerMaruyama):
 
     name: ClassVar[str] = "finite-axial-drag"
 
+    @classmethod
+    def dt_variants(cls, model):
+        """Listed by ``femld validate`` only where it applies (axial drag given)."""
+        bath = model.bath
+        return [(cls.name, {})] if bath is not None and bath.xi_axial > 0 else []
+
     def __init__(self, model, dt: float, **options):
         if model.linear:
             raise ModelError(

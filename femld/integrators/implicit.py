@@ -194,7 +194,7 @@ class Implicit(Integrator):
         self._C = C.toarray() if n <= self.DENSE_MAX else C.tocsc()
         self.dense = n <= self.DENSE_MAX
         self._fast = fast
-        self._quadratic = bool(getattr(model.elements, "quadratic_strain", True))
+        self._quadratic = bool(model.elements.quadratic_strain)
         self._Pfast = self._fast_lu = self._fast_newton = None
         if len(fast) and not self._quadratic:
             from ..assembly import FastEquilibrium
@@ -237,6 +237,28 @@ class Implicit(Integrator):
 
     def stability_limit(self) -> None:
         return None
+
+    @classmethod
+    def recommended_dt(cls, model, accuracy=0.01, theta=None, scales=None):
+        """Linear models: ``theta = 1/2`` keeps the variance exact and errs on the slowest
+        decay rate by ``(lambda dt)^2 / 12``, so ``dt = sqrt(12 acc) / lambda_1``; ``theta >
+        1/2`` biases the variance by ``(theta - 1/2) lambda dt``.  Nonlinear models: the
+        stretching coupling sets the bias, so the explicit rule."""
+        from ..timestep import explicit_rule, time_scales
+
+        ts = scales or time_scales(model)
+        theta = 0.5 if theta is None else float(theta)
+        if not model.linear:
+            dt, _ = explicit_rule(ts, accuracy)
+            return dt, "explicit rule (nonlinear bias set by the stretching coupling)"
+        l1 = ts.lambda_min
+        if theta == 0.5:
+            return float(np.sqrt(12 * accuracy) / l1), "slowest-mode decay rate (theta = 1/2)"
+        return min(accuracy / ((theta - 0.5) * l1), 2 * accuracy / l1), "theta bias"
+
+    @classmethod
+    def dt_variants(cls, model):
+        return [(f"{cls.name} theta={th:g}", {"theta": th}) for th in (0.5, 1.0)]
 
     # -- stepping ----------------------------------------------------------------------------------
     def step(self, state: State) -> State:

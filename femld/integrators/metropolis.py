@@ -196,7 +196,7 @@ class Metropolis(Integrator):
         #: log Metropolis-Hastings ratio of each member's last move (diagnostics)
         self.last_log_alpha = None
         if len(fast):
-            if not getattr(model.elements, "quadratic_strain", True):
+            if not model.elements.quadratic_strain:
                 # co-rotational frame: U is not quadratic in the fast DOFs; Newton on them
                 self._newton = FastEquilibrium(model, fast)
             else:
@@ -226,6 +226,10 @@ class Metropolis(Integrator):
         """``dt`` for an acceptance near :data:`TARGET_ACCEPTANCE` (a short pilot)."""
         dt, acc = pilot_dt(model, theta=theta, scales=scales)
         return dt, f"pilot acceptance {acc:.2f} (target {TARGET_ACCEPTANCE:.2f}; exact at any dt)"
+
+    @classmethod
+    def dt_variants(cls, model):
+        return [(cls.name, {})] if model.bath is not None else []
 
     # -- one point ---------------------------------------------------------------------------------
     def _equilibrate(self, q: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:

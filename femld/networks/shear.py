@@ -349,6 +349,17 @@ class ShearTable:
             w.writerow({k: f"{v:.10g}" for k, v in r.items()})
         return buf.getvalue()
 
+    @classmethod
+    def from_json(cls, text: str) -> ShearTable:
+        """The table :meth:`to_json` wrote (re-plot a sweep without running it again)."""
+        d = json.loads(text)
+        return cls(
+            points=[ShearPoint(**p) for p in d["points"]],
+            G0=float(d["G0"]),
+            H=float(d["H"]),
+            meta=dict(d.get("meta") or {}),
+        )
+
     def to_json(self) -> str:
         return json.dumps(
             {
