@@ -55,7 +55,7 @@ def main(argv=None):
         pass
     EI = net.filaments[0].material.EI
     to_tstar = np.pi**4 * EI  # t* = pi^4 t EI / (xi L^4)
-    fig, ax = plt.subplots(figsize=(7, 4.5))
+    fig, (ax, zoom) = plt.subplots(1, 2, figsize=(13, 4.6))
     series = (
         (hot_res, "shear_force", "with thermal noise (metropolis), plain", "C3"),
         (hot_res, "shear_force:zv", "with thermal noise, zero-variance estimate", "C1"),
@@ -78,9 +78,22 @@ def main(argv=None):
     hi = max(F_static, *(x[len(x) // 20 :].max() for x in runs))
     pad = 0.5 * (hi - lo) + 1e-9
     ax.set_ylim(lo - pad, hi + pad)
+    # (b) the same runs on the scale of the athermal force: the zero-variance running average
+    for res, key, lab, c in series[1:]:
+        F = res.samples[key].mean(axis=1)
+        run = np.cumsum(F) / np.arange(1, len(F) + 1)
+        zoom.plot(res.times * to_tstar, run, color=c, lw=2, label=f"{lab}: running average")
+    zoom.axhline(F_static, color="k", ls="--", lw=1, label="static (athermal) force")
+    z = np.concatenate([x[len(x) // 10 :] for x in runs[1:]] + [[F_static]])
+    zpad = 0.3 * (z.max() - z.min()) + 1e-9
+    zoom.set_ylim(z.min() - zpad, z.max() + zpad)
+    zoom.set_xlabel("t* = pi^4 t EI / (xi L^4)")
+    zoom.set_ylabel("plate force F (kT / L)")
+    zoom.set_title("(b) zoom: zero-variance estimate and relaxation", fontsize=10)
+    zoom.legend(fontsize=8)
     ax.set_xlabel("t* = pi^4 t EI / (xi L^4) (thermal: sampler time, steps x dt)")
     ax.set_ylabel("plate force F (kT / L)")
-    ax.set_title(f"plate force at gamma = {GAMMA:g} (network of Fig. 5)")
+    ax.set_title(f"(a) plate force at gamma = {GAMMA:g} (network of Fig. 5)", fontsize=10)
     ax.legend(fontsize=8)
     out = save_figure(fig, args.out)
     s_hot = hot_res.summary["observables"]["shear_force"]
