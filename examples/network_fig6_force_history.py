@@ -79,12 +79,21 @@ def main(argv=None):
     pad = 0.5 * (hi - lo) + 1e-9
     ax.set_ylim(lo - pad, hi + pad)
     # (b) the same runs on the scale of the athermal force: the zero-variance running average
-    for res, key, lab, c in series[1:]:
-        F = res.samples[key].mean(axis=1)
-        run = np.cumsum(F) / np.arange(1, len(F) + 1)
-        zoom.plot(res.times * to_tstar, run, color=c, lw=2, label=f"{lab}: running average")
+    F = hot_res.samples["shear_force:zv"].mean(axis=1)
+    run = np.cumsum(F) / np.arange(1, len(F) + 1)
+    zoom.plot(
+        hot_res.times * to_tstar, run, color="C1", lw=2, label=f"{series[1][2]}: running average"
+    )
+    # the relaxation is deterministic: its force itself, not a running average
+    zoom.plot(
+        cold_res.times * to_tstar,
+        cold_res.samples["shear_force"][:, 0],
+        color="C0",
+        lw=2,
+        label="without noise (relaxation, implicit): force",
+    )
     zoom.axhline(F_static, color="k", ls="--", lw=1, label="static (athermal) force")
-    z = np.concatenate([x[len(x) // 10 :] for x in runs[1:]] + [[F_static]])
+    z = np.concatenate([run[len(run) // 10 :], [F_static]])
     zpad = 0.3 * (z.max() - z.min()) + 1e-9
     zoom.set_ylim(z.min() - zpad, z.max() + zpad)
     zoom.set_xlabel("t* = pi^4 t EI / (xi L^4)")
