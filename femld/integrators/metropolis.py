@@ -47,7 +47,8 @@ step; ``femld validate`` and ``--dt auto`` pick ``dt`` for an acceptance near
 Cost per step: one fast-DOF equilibrium, one residual, one energy and one tangent at the
 proposal, one factorisation of ``A`` there (dense LU batched over members up to
 :attr:`Metropolis.DENSE_MAX` slow DOFs, sparse LU of the bordered system above it), and the
-quantities of the current state are kept from the step that accepted it.  Linear models
+quantities of the current state are kept from the step that accepted it (across ``advance``
+calls too, for the state the previous call returned).  Linear models
 factorise ``A`` once.  The proposal noise is the consistent noise ``2 kT C`` whatever
 ``bath.noise`` says: the target does not depend on the noise model.
 """
@@ -195,6 +196,7 @@ class Metropolis(Integrator):
         self._constant = None  # the (A, fac, logdet) of a linear model, factorised once
         #: log Metropolis-Hastings ratio of each member's last move (diagnostics)
         self.last_log_alpha = None
+        self._last = None  # the point of the state the last advance() returned
         if len(fast):
             if not model.elements.quadratic_strain:
                 # co-rotational frame: U is not quadratic in the fast DOFs; Newton on them
@@ -483,7 +485,13 @@ class Metropolis(Integrator):
         # a state this integrator produced (it counts acceptances) has its fast DOFs at
         # equilibrium already: evaluating it as it is repeats, bit for bit, what the step that
         # accepted it computed, so a run continued from it is the uninterrupted run
-        cur = self._point(state.q, equilibrate=state.accepted is None)
+        last = self._last
+        if last is not None and state.accepted is not None and np.array_equal(last.q, state.q):
+            # the state the previous call returned: its point is that call's last one (the
+            # same values a re-evaluation gives, bit for bit, at none of its cost)
+            cur = last
+        else:
+            cur = self._point(state.q, equilibrate=state.accepted is None)
         if not np.all(cur.ok):
             b = int(np.flatnonzero(~cur.ok)[0])
             raise ModelError(
@@ -517,8 +525,13 @@ class Metropolis(Integrator):
             if acc.any():
                 cur = cur.take(new, acc)
                 accepted += acc
+        self._last = cur
         return State(
-            q=cur.q, t=(state.step + n) * self.dt, step=state.step + n, rng=rng, accepted=accepted
+            q=cur.q.copy(),
+            t=(state.step + n) * self.dt,
+            step=state.step + n,
+            rng=rng,
+            accepted=accepted,
         )
 
 
