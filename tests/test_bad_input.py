@@ -320,6 +320,9 @@ from femld.integrators.euler_maruyama import EulerMaruyama
 import femld.cli
 
 sig = getattr(signal, sys.argv[1])
+# a shell running this test in the background starts it with SIGINT ignored (and Python keeps
+# it so): restore the interactive default, which is what the test is about
+signal.signal(signal.SIGINT, signal.default_int_handler)
 orig = EulerMaruyama.advance
 
 def advance(self, state, n):
