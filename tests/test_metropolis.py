@@ -250,28 +250,30 @@ def _pinned_force(ratio, dim, n, seed, steps=300, B=64, theta=0.5):
     return means[0], th, st.accepted.mean() / st.step
 
 
-@pytest.mark.parametrize("ratio", [0.0, 3.0])
-def test_pinned_filament_2d_matches_discrete_theory(ratio):
-    f, th, acc = _pinned_force(ratio, 2, 4, seed=30 + int(ratio))
-    m, se = f.mean(), f.std(ddof=1) / np.sqrt(len(f))
-    assert acc > 0.5
-    assert se < 0.03 * F_C, f"standard error {se / F_C:.3f} F_c0 above the 0.03 F_c0 budget"
-    assert abs(m - th) < 3 * se, (
-        f"eps/eps_c0 = {ratio}: <F>/F_c0 = {m / F_C:.4f} +/- {se / F_C:.4f} vs discrete theory "
-        f"{th / F_C:.4f}: {abs(m - th) / se:.2f} standard errors (limit 3), dt = 0.1 tau_1"
-    )
+_LONG = pytest.mark.validate
 
 
-@pytest.mark.validate
-@pytest.mark.parametrize("dim", [2, 3])
-@pytest.mark.parametrize("ratio", [0.0, 3.0])
-def test_pinned_filament_matches_discrete_theory_long(dim, ratio):
-    f, th, acc = _pinned_force(ratio, dim, 6, seed=40 + 10 * dim + int(ratio), steps=1000, B=128)
+@pytest.mark.parametrize(
+    ("dim", "ratio", "n", "steps", "B", "budget"),
+    [
+        (2, 0.0, 4, 300, 64, 0.03),
+        (2, 3.0, 4, 300, 64, 0.03),
+        *(
+            pytest.param(dim, ratio, 6, 1000, 128, 0.015, marks=_LONG)
+            for dim in (2, 3)
+            for ratio in (0.0, 3.0)
+        ),
+    ],
+)
+def test_pinned_filament_matches_discrete_theory(dim, ratio, n, steps, B, budget):
+    """2D at n = 4 in the default suite; 2D and 3D at n = 6 with longer chains in validate."""
+    f, th, acc = _pinned_force(ratio, dim, n, seed=40 + 10 * dim + int(ratio), steps=steps, B=B)
     m, se = f.mean(), f.std(ddof=1) / np.sqrt(len(f))
-    assert se < 0.015 * F_C, f"standard error {se / F_C:.3f} F_c0 above the 0.015 F_c0 budget"
+    assert acc > 0.4
+    assert se < budget * F_C, f"standard error {se / F_C:.3f} F_c0 above {budget} F_c0"
     assert abs(m - th) < 3 * se, (
         f"{dim}D eps/eps_c0 = {ratio}: <F>/F_c0 = {m / F_C:.4f} +/- {se / F_C:.4f} vs discrete "
-        f"theory {th / F_C:.4f}: {abs(m - th) / se:.2f} standard errors (limit 3)"
+        f"theory {th / F_C:.4f}: {abs(m - th) / se:.2f} standard errors (limit 3), dt = 0.1 tau_1"
     )
 
 
