@@ -16,6 +16,7 @@ from .errors import ConvergenceError
 __all__ = [
     "internal_force",
     "tangent_stiffness",
+    "effective_hessian",
     "total_energy",
     "ForceEvaluator",
     "CondensedForce",
@@ -42,6 +43,24 @@ def tangent_stiffness(model, q: np.ndarray) -> sp.csc_matrix:
     blk = _block_diag(Ke)
     G = model.element_gather
     return (G.T @ blk @ G).tocsc()
+
+
+def effective_hessian(model, q: np.ndarray) -> tuple[np.ndarray, np.ndarray | None]:
+    r"""Dense Hessian of ``U_eff`` on the slow DOFs at one state ``q`` (n_red,), with the
+    drag-free DOFs ``F = model.fast_axial`` condensed out (the Schur complement)
+
+    .. math:: H = K_{ss} - K_{sF} K_{FF}^{-1} K_{Fs}, \qquad X = K_{FF}^{-1} K_{Fs},
+
+    and ``X`` (the fast response to a slow displacement is ``-X ds``; None without fast DOFs).
+    Slow DOFs are the others, in increasing order.  [force / length for translations]
+    """
+    K = tangent_stiffness(model, q).toarray()
+    F = model.fast_axial
+    if not len(F):
+        return K, None
+    S = np.setdiff1d(np.arange(model.n_red), F)
+    X = np.linalg.solve(K[np.ix_(F, F)], K[np.ix_(F, S)])
+    return K[np.ix_(S, S)] - K[np.ix_(S, F)] @ X, X
 
 
 def _block_diag(Ke: np.ndarray) -> sp.csr_matrix:

@@ -57,7 +57,7 @@ def _factor(H: np.ndarray, what: str) -> np.ndarray:
 
 def equilibrium_start(model, ensemble: int, rng: np.random.Generator, q0=None) -> np.ndarray:
     """``ensemble`` states (B, n_red) drawn from the (Laplace) equilibrium; see module doc."""
-    from .assembly import tangent_stiffness
+    from .assembly import effective_hessian
 
     n = model.n_red
     q0 = athermal_equilibrium(model) if q0 is None else np.asarray(q0, float)
@@ -75,15 +75,10 @@ def equilibrium_start(model, ensemble: int, rng: np.random.Generator, q0=None) -
         R = _factor(model.K.toarray(), "stiffness K")
         dq = np.linalg.solve(R, np.sqrt(kT) * z.T).T
         return q0 + dq
-    K = tangent_stiffness(model, q0).toarray()
     F = model.fast_axial
     S = np.setdiff1d(np.arange(n), F)
     q = np.broadcast_to(q0, (ensemble, n)).copy()
-    if len(F):
-        X = np.linalg.solve(K[np.ix_(F, F)], K[np.ix_(F, S)])  # fast response -X ds
-        H = K[np.ix_(S, S)] - K[np.ix_(S, F)] @ X
-    else:
-        H = K
+    H, X = effective_hessian(model, q0)  # fast response -X ds
     # eigenmodes of H; a mode is drawn only where the Laplace approximation can hold: positive
     # curvature and a thermal amplitude sqrt(kT / lambda) below a tenth of the model's size.
     # Zero modes of a symmetry (a buckled filament in 3D turning about its axis), numerically

@@ -59,25 +59,19 @@ def linearised_pencil(model):
     the Schur complement of the tangent on the DOFs with drag (the axial ones condensed out,
     as the fast-axial scheme does) and the friction on those DOFs.
     """
-    from .assembly import ForceEvaluator, tangent_stiffness
+    from .assembly import ForceEvaluator, effective_hessian, tangent_stiffness
 
     n = model.n_red
     C = model.C.toarray()
     if model.linear:
         return model.K.toarray(), C
     fast = model.fast_axial
-    slow = np.setdiff1d(np.arange(n), fast)
     q0 = np.zeros((1, n))
-    K0 = tangent_stiffness(model, q0[0]).toarray()
-    if len(fast):
-        Kff = K0[np.ix_(fast, fast)]
+    if len(fast):  # U is quadratic in the axial DOFs at the reference: one solve equilibrates
+        Kff = tangent_stiffness(model, q0[0]).toarray()[np.ix_(fast, fast)]
         q0[:, fast] += np.linalg.solve(Kff, ForceEvaluator(model).residual(q0)[:, fast].T).T
-        K0 = tangent_stiffness(model, q0[0]).toarray()
-        K = K0[np.ix_(slow, slow)] - K0[np.ix_(slow, fast)] @ np.linalg.solve(
-            K0[np.ix_(fast, fast)], K0[np.ix_(fast, slow)]
-        )
-        return K, C[np.ix_(slow, slow)]
-    return K0, C
+    slow = np.setdiff1d(np.arange(n), fast)
+    return effective_hessian(model, q0[0])[0], C[np.ix_(slow, slow)]
 
 
 def time_scales(model) -> TimeScales:

@@ -301,21 +301,27 @@ def test_summary_reports_the_acceptance():
 
 
 # -- a thermal network: equipartition over every slow mode ---------------------------------------
-def _small_network_scene(dt, steps, ensemble=16, seed=1):
-    from femld.networks import mikado, paper_scene
+def _six_filament_network(gamma=1e-3, kT=1.0):
+    """Co-rotational 6-filament Mikado network (18 elements, 35 slow DOFs) under shear."""
+    from femld.networks import mikado
     from femld.scene import Material, SimpleShear, ThermalBath
 
-    spec = mikado(
+    return mikado(
         6,
         length=2.5,
         box=(3, 3),
         seed=2,
         material=Material(EI=100, EA=1e6),
-        bath=ThermalBath(kT=1, xi=1, noise="consistent"),
+        bath=ThermalBath(kT=kT, xi=1, noise="consistent"),
         element_options={"frame": "corotational"},
-        shear=SimpleShear(gamma=1e-3),
+        shear=SimpleShear(gamma=gamma),
     )
-    d = paper_scene(spec, ensemble=ensemble, seed=seed).to_dict()
+
+
+def _small_network_scene(dt, steps, ensemble=16, seed=1):
+    from femld.networks import paper_scene
+
+    d = paper_scene(_six_filament_network(), ensemble=ensemble, seed=seed).to_dict()
     d["observe"] = ["energy"]
     d["integrator"] = {"type": "metropolis", "dt": dt}
     d["run"].update(t_end=dt * steps, burn_in=0.1 * dt * steps, sample_every=4)
@@ -404,7 +410,7 @@ def _harmonic_plate_force(spec, gamma):
     """Athermal plate force and its first thermal correction, the derivative of the Gaussian
     free energy ``(kT / 2) log det H(Delta)`` (H the Hessian of U_eff at the athermal
     equilibrium, Delta = gamma H_box), by central differences in gamma."""
-    from femld.assembly import tangent_stiffness
+    from femld.assembly import effective_hessian
     from femld.networks.shear import athermal_response, sheared
 
     d = 0.1 * gamma
@@ -413,13 +419,8 @@ def _harmonic_plate_force(spec, gamma):
         s = sheared(spec, g)
         model = femld.Scene(model=s).compile()
         ((_, F, _, q),) = athermal_response(s.model_copy(update={"bath": None}), [g])
-        K = tangent_stiffness(model, q).toarray()
-        Fd = model.fast_axial
-        S = np.setdiff1d(np.arange(model.n_red), Fd)
-        Ks = K[np.ix_(S, S)] - K[np.ix_(S, Fd)] @ np.linalg.solve(
-            K[np.ix_(Fd, Fd)], K[np.ix_(Fd, S)]
-        )
-        out.append((np.linalg.slogdet(Ks)[1], F, model.shear.height))
+        H = effective_hessian(model, q)[0]
+        out.append((np.linalg.slogdet(H)[1], F, model.shear.height))
     kT = spec.bath.kT
     return out[1][1], 0.5 * kT * (out[2][0] - out[0][0]) / (2 * d * out[1][2])
 
@@ -432,20 +433,10 @@ def test_network_stress_matches_the_harmonic_free_energy(gamma, ensemble):
     metropolis, equals the athermal force plus d/dDelta of (kT/2) log det H (the Gaussian free
     energy; the anharmonic remainder measured below the error bar): an independent check of the
     exact sampler and of the estimator on a network (measured z = 0.57 and 0.61)."""
-    from femld.networks import mikado, paper_scene
+    from femld.networks import paper_scene
     from femld.networks.shear import sheared
-    from femld.scene import Material, SimpleShear, ThermalBath
 
-    spec = mikado(
-        6,
-        length=2.5,
-        box=(3, 3),
-        seed=2,
-        material=Material(EI=100, EA=1e6),
-        bath=ThermalBath(kT=1.0, xi=1, noise="consistent"),
-        element_options={"frame": "corotational"},
-        shear=SimpleShear(gamma=0.0),
-    )
+    spec = _six_filament_network(gamma=0.0)
     F0, dF = _harmonic_plate_force(spec, gamma)
     d = paper_scene(sheared(spec, gamma), ensemble=ensemble, seed=3).to_dict()
     d["run"].update(t_end=2 * d["run"]["t_end"], burn_in=0.5 * d["run"]["t_end"])
