@@ -212,6 +212,9 @@ class RerunReporter(Reporter):
         self.frames = 0
         self._static_n = 0
         self._old_handler = None
+        # SIGTERM inside report/_send is held until the buffer and the file are consistent
+        self._critical = 0
+        self._term_pending = False
         self._last_step: int | None = None  # last step written to the file
         self._reported: int | None = None  # last step reported
         self._obs_keys: list[str] = []
@@ -303,6 +306,14 @@ class RerunReporter(Reporter):
             self._send()
 
     def report(self, sim, snap: Snapshot) -> None:
+        self._critical += 1
+        try:
+            self._report(snap)
+        finally:
+            self._critical -= 1
+        self._raise_pending()
+
+    def _report(self, snap: Snapshot) -> None:
         if self._reported is not None and snap.step <= self._reported:
             return
         self._reported = int(snap.step)
@@ -331,7 +342,12 @@ class RerunReporter(Reporter):
         if rec is None:
             return
         try:
-            self._send()
+            try:
+                self._send()
+            except Exception:
+                if error is None:
+                    raise
+                self._reset_buffer()  # the run failed anyway: still say so in the status
             last = self._last_step if self._last_step is not None else int(state.step)
             msg = "" if error is None else f"{type(error).__name__}: {error}".strip(": ")
             self._status(error is None, last, msg)
@@ -384,6 +400,19 @@ class RerunReporter(Reporter):
         self.rec.send_chunks(_identified(ch, rows, _tuid(_CHUNK | e, int(steps[0]))))
 
     def _send(self) -> None:
+        self._critical += 1
+        try:
+            self._send_batch()
+        finally:
+            self._critical -= 1
+        self._raise_pending()
+
+    def _raise_pending(self) -> None:
+        if self._term_pending and self._critical == 0 and self._old_handler is not None:
+            self._term_pending = False
+            raise SystemExit(128 + signal.SIGTERM)
+
+    def _send_batch(self) -> None:
         self._t_last = time.perf_counter()
         if not self._steps:
             return
@@ -433,6 +462,9 @@ class RerunReporter(Reporter):
                 return
 
             def _term(signum, frame):  # noqa: ARG001
+                if self._critical:  # half-appended frame or half-sent batch: finish it first
+                    self._term_pending = True
+                    return
                 raise SystemExit(128 + signal.SIGTERM)
 
             self._old_handler = signal.signal(signal.SIGTERM, _term)
