@@ -102,6 +102,8 @@ class ForceEvaluator:
         self.k = 2 * model.node_dofs
         self.n_el = model.n_elements
         self.x0e = model.x0[model.dofmap.ravel()]
+        if model.element_offset is not None:  # periodic images, spring pre-stretch
+            self.x0e = self.x0e + model.element_offset.ravel()
         nk = self.n_el * self.k
         self.dense = nk * max(model.n_red, nk) <= self.DENSE_MAX
         self.G = G.toarray() if self.dense else G

@@ -25,6 +25,7 @@ import scipy.sparse as sp
 
 from . import registry
 from .errors import ModelError
+from .periodic import PeriodicGeometry, image_index, nearest_image
 from .scene import ModelSpec, register_compiler
 
 __all__ = ["Model", "ModelError", "FilamentMesh", "ShearGeometry", "mesh_nodes"]
@@ -124,6 +125,13 @@ class Model:
     axial_dofs: np.ndarray = field(default_factory=lambda: np.zeros(0, np.int64), repr=False)
     #: the simple-shear protocol's boundary node sets, when the scene asks for shear
     shear: ShearGeometry | None = None
+    #: the periodic cell (Lees-Edwards images), when the scene gives ``model.periodic``
+    periodic: PeriodicGeometry | None = None
+    #: constant translation added to each element's gathered DOFs (n_el, 2 nd): image offsets
+    #: of a periodic cell and spring pre-stretch; None when there is none
+    element_offset: np.ndarray | None = field(default=None, repr=False)
+    #: elements that are spring crosslinks (appended after the filament elements)
+    linker_elements: np.ndarray = field(default_factory=lambda: np.zeros(0, np.int64), repr=False)
 
     # -- construction ----------------------------------------------------------------------------
     @classmethod
@@ -187,19 +195,94 @@ class Model:
             n_el += k - 1
         X = np.concatenate(coords)
         element_nodes = np.concatenate(conn)
-        if spec.crosslinks:
-            if linear:
+        pc = spec.periodic
+        box = None if pc is None else np.asarray(pc.lengths, float)
+        if pc is not None and linear:
+            raise ModelError(
+                "model.periodic needs material.EA: the images of a periodic cell are joined "
+                "through crosslinks and sheared along x, which the inextensible small-"
+                "deflection (linear) path cannot represent; give material.EA"
+            )
+        if spec.crosslinks and linear:
+            raise ModelError(
+                "model.crosslinks join filaments, which needs material.EA: at a junction the "
+                "axial direction of one filament is transverse for another, so an "
+                "inextensible small-deflection (linear) model is not defined there"
+            )
+        # spring crosslinks become two-node linker elements (axial stiffness k l0, bending
+        # stiffness k_bend, no drag), appended after the filament elements
+        n_fil_el = n_el
+        lk_nodes, lk_X1, lk_X2 = [], [], []
+        by_id0 = {m.id: m for m in meshes}
+        for ci, c in enumerate(spec.crosslinks):
+            if c.type != "spring":
+                continue
+            (fa, aa), (fb, ab) = c.nodes
+            a = int(by_id0[fa].nodes[_node_index(aa, by_id0[fa])])
+            b = int(by_id0[fb].nodes[_node_index(ab, by_id0[fb])])
+            d = X[b] - X[a]
+            if box is not None:
+                d = nearest_image(d, box)
+            dist = float(np.linalg.norm(d))
+            scale = max(float(np.ptp(X, axis=0).max()), 1.0)
+            if dist <= 1e-9 * scale:
                 raise ModelError(
-                    "model.crosslinks join filaments, which needs material.EA: at a junction the "
-                    "axial direction of one filament is transverse for another, so an "
-                    "inextensible small-deflection (linear) model is not defined there"
+                    f"model.crosslinks[{ci}] (spring) joins nodes at the same position "
+                    f"{X[a].tolist()}: a spring needs a direction; use type: rigid to weld "
+                    "coinciding nodes, or move one end"
                 )
-            X, element_nodes, meshes, owner = _weld(spec, X, element_nodes, meshes, owner)
+            l0 = dist if c.rest_length is None else float(c.rest_length)
+            lk_nodes.append((a, b))
+            lk_X1.append(X[a])
+            lk_X2.append(X[a] + d / dist * l0)
+            EI.append(np.array([c.k_bend]))
+            EA.append(np.array([c.k * l0]))
+            for key in extra:
+                extra[key].append(np.zeros(1))
+            n_el += 1
+        if lk_nodes:
+            element_nodes = np.concatenate([element_nodes, np.asarray(lk_nodes, np.int64)])
+        X_pre = X
+        new_index = np.arange(len(X))
+        if any(c.type == "rigid" for c in spec.crosslinks):
+            X, element_nodes, meshes, owner, new_index = _weld(
+                spec, X, element_nodes, meshes, owner, box
+            )
             n_nodes = len(X)
+        # each element end's reference point: the filament's own (unwrapped) vertex, or the
+        # linker's ends; the node it refers to sits at X_N + n L (n: its image vector)
+        Xe = np.empty((n_el, 2, dim))
+        Xe[:n_fil_el, 0] = X_pre[np.concatenate(conn)[:, 0]]
+        Xe[:n_fil_el, 1] = X_pre[np.concatenate(conn)[:, 1]]
+        if lk_nodes:
+            Xe[n_fil_el:, 0] = np.asarray(lk_X1)
+            Xe[n_fil_el:, 1] = np.asarray(lk_X2)
+        seen = np.empty((n_el, 2, dim))  # where the element sees its nodes (reference)
+        seen[:n_fil_el] = Xe[:n_fil_el]
+        if lk_nodes:
+            lk = np.asarray(lk_nodes)
+            dvec = np.asarray(lk_X2) - np.asarray(lk_X1)
+            dvec /= np.linalg.norm(dvec, axis=1)[:, None]
+            dist = [
+                np.linalg.norm(nearest_image(X_pre[b] - X_pre[a], box))
+                if box is not None
+                else np.linalg.norm(X_pre[b] - X_pre[a])
+                for a, b in lk
+            ]
+            seen[n_fil_el:, 0] = X_pre[lk[:, 0]]
+            seen[n_fil_el:, 1] = X_pre[lk[:, 0]] + dvec * np.asarray(dist)[:, None]
+        if box is None and not lk_nodes:  # plain welds: elements start at the welded nodes
+            Xe = seen = X[element_nodes]
+        rel = seen - X[element_nodes]
+        end_image = image_index(rel, box) if box is not None else np.zeros(rel.shape, np.int64)
+        static_off = X[element_nodes] + end_image * (box if box is not None else 0.0) - Xe
+        static_off[np.abs(static_off) < 1e-13 * max(1.0, float(np.abs(X).max()))] = 0.0
+        if box is None and np.any(end_image):
+            raise ModelError("internal: image vectors without a periodic cell")
         try:
             elements = ecls(
-                X[element_nodes[:, 0]],
-                X[element_nodes[:, 1]],
+                Xe[:, 0],
+                Xe[:, 1],
                 np.concatenate(EI),
                 None if linear else np.concatenate(EA),
                 spec.element_options,
@@ -207,6 +290,17 @@ class Model:
             )
         except ValueError as e:
             raise ModelError(str(e)) from None
+        linker = np.arange(n_fil_el, n_el, dtype=np.int64)
+        is_linker = np.zeros(n_el, bool)
+        is_linker[linker] = True
+        if box is not None:
+            longest = float(elements.length[:n_fil_el].max())
+            if np.any(box < 2.0 * longest):
+                raise ModelError(
+                    f"periodic.box {box.tolist()} is smaller than twice the longest element "
+                    f"({longest:.4g}): an element would meet its own image; enlarge the box or "
+                    "refine the filaments (more elements per segment)"
+                )
         dofmap = (element_nodes[:, :, None] * nd + np.arange(nd)).reshape(n_el, 2 * nd)
         n_full = n_nodes * nd
 
@@ -218,10 +312,16 @@ class Model:
         rots = list(ecls.rotation_dofs)
         normals = elements.transverse_directions()  # (n_el, dim-1, dim)
         brot = elements.bending_rotation_directions()  # (n_el, k, n_rot)
+        # a linker adds no translation directions (its nodes are filament nodes, whose drag
+        # defines slow and fast directions) and rotations only when it resists bending
         m_adj: dict[int, list[int]] = {}
+        r_adj: dict[int, list[int]] = {}
         for e, (a, b) in enumerate(element_nodes):
-            m_adj.setdefault(int(a), []).append(e)
-            m_adj.setdefault(int(b), []).append(e)
+            for nn in (int(a), int(b)):
+                if not is_linker[e]:
+                    m_adj.setdefault(nn, []).append(e)
+                if not is_linker[e] or elements.EI[e] > 0.0:
+                    r_adj.setdefault(nn, []).append(e)
         node_trans: list[list[np.ndarray]] = [[] for _ in range(n_nodes)]
         node_rot: list[list[np.ndarray]] = [[] for _ in range(n_nodes)]
         for m in meshes:
@@ -232,15 +332,26 @@ class Model:
                 else:  # a welded node sees the elements of every filament that meets there
                     node_trans[node] = _axial_first(normals, m_adj[node])
                 # a welded node carries the rotations of every element that meets there
-                node_rot[node] = _rotation_basis(brot, elements.tangent, m_adj[node])
+                node_rot[node] = _rotation_basis(brot, elements.tangent, r_adj[node])
         x0 = np.zeros(n_full)
         fixed_t = np.zeros(n_nodes, bool)
         fixed_r = np.zeros(n_nodes, bool)
         by_id = {m.id: m for m in meshes}
         supported: dict[int, int] = {}
+        geo = None
+        if box is not None:
+            origin = np.asarray(pc.origin_point, float)
+            geo = PeriodicGeometry(box, origin, float(pc.gamma), end_image, static_off, None)
         for si, s in enumerate(spec.supports):
             m = by_id[s.filament]
             node = int(m.nodes[_node_index(s.at, m)])
+            if geo is not None and geo.on_face(X[node : node + 1], 1e-9)[0]:
+                raise ModelError(
+                    f"model.supports[{si}] ({s.type}) acts on node {s.at} of {s.filament!r} at "
+                    f"{X[node].tolist()}, on a face of the periodic cell, where the filament "
+                    "continues into the image cell; a periodic network needs no supports (its "
+                    "translation is fixed at one node): remove it or support an interior node"
+                )
             if node in supported:
                 o = spec.supports[supported[node]]
                 same = o.model_dump(exclude={"filament", "at"}) == s.model_dump(
@@ -291,6 +402,31 @@ class Model:
             if spec.shear.plate == "clamp":
                 fixed_r[shear.top] = True
             x0[shear.top * nd + trans[0]] = shear.delta
+        if geo is not None:
+            # the state is the non-affine displacement: x0 carries gamma (y - y0) e_x
+            x0[np.arange(n_nodes) * nd + trans[0]] += geo.affine(X)[:, 0]
+            pinned = []
+            g = sp.coo_matrix(
+                (np.ones(n_el), (element_nodes[:, 0], element_nodes[:, 1])),
+                shape=(n_nodes, n_nodes),
+            )
+            import scipy.sparse.csgraph as csg
+
+            _, labels = csg.connected_components(g, directed=False)
+            for lab in np.unique(labels):
+                members = np.flatnonzero(labels == lab)
+                if not np.any(fixed_t[members]):
+                    fixed_t[members[0]] = True
+                    pinned.append(int(members[0]))
+            geo = PeriodicGeometry(
+                box, geo.origin, geo.gamma, end_image, static_off, np.asarray(pinned, np.int64)
+            )
+        offset = None
+        if geo is not None or np.any(static_off):
+            sh = geo.end_shift() if geo is not None else static_off
+            offset = np.zeros((n_el, 2, nd))
+            offset[:, :, trans] = sh
+            offset = offset.reshape(n_el, 2 * nd)
         rows, cols, vals = [], [], []
         n_red = 0
         axial: list[int] = []
@@ -324,6 +460,7 @@ class Model:
         xi_ax = bath.xi_axial if bath else 0.0
         Ke = elements.bending_stiffness() + elements.axial_stiffness()
         Ce = elements.friction(xi, xi_ax)
+        Ce[is_linker] = 0.0  # linkers carry no drag
         K_full = _assemble(Ke, dofmap, n_full)
         C_full = _assemble(Ce, dofmap, n_full)
         f_full = np.zeros(n_full)
@@ -359,11 +496,19 @@ class Model:
                 terms.append("fast axial equilibrium (xi_axial = 0)")
         if spec.loads:
             terms.append("external loads")
-        if spec.crosslinks:
-            terms.append(f"rigid crosslinks ({len(spec.crosslinks)})")
+        n_rigid = sum(c.type == "rigid" for c in spec.crosslinks)
+        if n_rigid:
+            terms.append(f"rigid crosslinks ({n_rigid})")
+        if len(linker):
+            terms.append(f"spring crosslinks ({len(linker)})")
         if shear is not None:
             terms.append(f"simple shear (gamma = {shear.gamma:g})")
-        if np.any(x0 != 0.0):
+        if geo is not None:
+            terms.append(
+                f"periodic cell {'x'.join(f'{v:g}' for v in box)} (Lees-Edwards, "
+                f"gamma = {geo.gamma:g})"
+            )
+        if np.any(x0 != 0.0) and geo is None:
             terms.append("prescribed displacements")
         model = cls(
             spec=spec,
@@ -381,6 +526,9 @@ class Model:
             dof_owner=tuple(owner),
             axial_dofs=np.asarray(axial, dtype=np.int64),
             shear=shear,
+            periodic=geo,
+            element_offset=offset,
+            linker_elements=linker,
         )
         if shear is not None:
             model._check_load_path()
@@ -465,8 +613,10 @@ class Model:
         ) + self.x0
 
     def element_dofs(self, x: np.ndarray) -> np.ndarray:
-        """Element DOF array (..., n_el, 2 nd) gathered from full displacements ``x``."""
-        return x[..., self.dofmap]
+        """Element DOF array (..., n_el, 2 nd) gathered from full displacements ``x``, plus the
+        constant :attr:`element_offset` (periodic images, spring pre-stretch) where there is one."""
+        xe = x[..., self.dofmap]
+        return xe if self.element_offset is None else xe + self.element_offset
 
     def describe_dof(self, i: int, reduced: bool = True) -> str:
         """Human name of a DOF: filament, node index and component."""
@@ -729,8 +879,10 @@ def _axial_first(normals: np.ndarray, adj: list[int]) -> list[np.ndarray]:
     return [np.where(np.abs(v) < 1e-14, 0.0, v) for v in basis]
 
 
-def _weld(spec, X, element_nodes, meshes, owner):
-    """Merge crosslinked nodes into one node each (union-find), renumber compactly."""
+def _weld(spec, X, element_nodes, meshes, owner, box=None):
+    """Merge rigidly crosslinked nodes into one node each (union-find), renumber compactly.
+
+    In a periodic cell (``box``) nodes that coincide modulo the cell are welded."""
     parent = np.arange(len(X))
 
     def find(a):
@@ -742,13 +894,20 @@ def _weld(spec, X, element_nodes, meshes, owner):
     by_id = {m.id: m for m in meshes}
     scale = max(np.ptp(X, axis=0).max(), 1.0)
     for ci, c in enumerate(spec.crosslinks):
+        if c.type != "rigid":
+            continue
         idx = [int(by_id[f].nodes[_node_index(at, by_id[f])]) for f, at in c.nodes]
         for a in idx[1:]:
-            if np.linalg.norm(X[a] - X[idx[0]]) > 1e-9 * scale:
+            d = X[a] - X[idx[0]]
+            if box is not None:
+                d = nearest_image(d, box)
+            if np.linalg.norm(d) > 1e-9 * scale:
                 raise ModelError(
                     f"model.crosslinks[{ci}] joins nodes at different positions "
                     f"{X[idx[0]].tolist()} and {X[a].tolist()}; a rigid crosslink welds nodes "
-                    "that coincide (put a polyline vertex at the crossing)"
+                    "that coincide"
+                    + (" modulo the periodic cell" if box is not None else "")
+                    + " (put a polyline vertex at the crossing, or use type: spring)"
                 )
             ra, rb = find(a), find(idx[0])
             parent[max(ra, rb)] = min(ra, rb)
@@ -758,7 +917,7 @@ def _weld(spec, X, element_nodes, meshes, owner):
         FilamentMesh(m.id, new_index[m.nodes], m.elements, m.arclength, m.straight) for m in meshes
     ]
     owner = [owner[k] for k in keep]
-    return X[keep], new_index[element_nodes], meshes, owner
+    return X[keep], new_index[element_nodes], meshes, owner, new_index
 
 
 def _shear_geometry(spec, X: np.ndarray, fixed_t: np.ndarray) -> ShearGeometry:

@@ -48,6 +48,18 @@ Simple shear (scenes with ``model.shear``):
     (time averages of it include thermal excursions; the strain sweep also reports the
     non-affinity of the time-averaged displacement).
 
+Periodic cells (scenes with ``model.periodic``), per unit area in 2D, per unit volume in 3D:
+
+``stress_xy``, ``stress_xx``, ``stress_yy`` (3D also ``stress_zz``, ``stress_xz``, ``stress_yz``)
+    the virial (configurational) stress ``sigma_ab = (1/V) sum_e g_{e,a} (r_2 - r_1)_b``, with
+    ``g_e`` the force an element needs at its second end (``dU_e/dx_2``, tension positive) and
+    ``r_2 - r_1`` its current chord, images unwrapped.  ``stress_xy`` is the Lees--Edwards shear
+    stress: at a static equilibrium it equals ``(1/V) dU/dgamma`` exactly (simple shear keeps
+    the cell area, and the first Piola and Cauchy xy components coincide).  The ideal term
+    ``n kT / V`` of free Brownian nodes is not included.  [energy / length^dim]
+``pressure``
+    ``-tr(sigma) / dim`` (positive when the network pushes outward).
+
 Zero-variance estimators (``observe: [{name: shear_force, estimator: zero-variance}]``, summary
 key ``shear_force:zv``, ``energy[f1]:zv`` with a filament): the observable plus the Stein
 control variate ``r(q) . y`` of :class:`femld.estimators.ZeroVariance`, ``r = f - P^T grad U``
@@ -85,6 +97,7 @@ __all__ = [
     "evaluate",
     "plate_force",
     "nonaffinity",
+    "stress_tensor",
 ]
 
 
@@ -105,14 +118,30 @@ class Observable:
     grad: Callable | None = None
     #: measures one filament: a scene with several filaments must name it
     per_filament: bool = False
+    #: needs a periodic cell (``model.periodic``); 3: a 3D one
+    needs_periodic: int = 0
 
 
 def _reg(
-    name: str, needs_ea: bool = False, needs_shear: bool = False, grad=None, per_filament=False
+    name: str,
+    needs_ea: bool = False,
+    needs_shear: bool = False,
+    grad=None,
+    per_filament=False,
+    needs_periodic: int = 0,
 ):
     def deco(fn):
         registry.observables.register(name)(
-            Observable(name, fn, needs_ea, fn.__doc__ or "", needs_shear, grad, per_filament)
+            Observable(
+                name,
+                fn,
+                needs_ea,
+                fn.__doc__ or "",
+                needs_shear,
+                grad,
+                per_filament,
+                needs_periodic,
+            )
         )
         return fn
 
@@ -278,6 +307,56 @@ def _nonaffinity(model, x, fi):
     return nonaffinity(model, x)
 
 
+def stress_tensor(model, x: np.ndarray) -> np.ndarray:
+    """Virial stress ``sigma_ab = (1/V) sum_e g_{e,a} (r_2 - r_1)_b`` (..., dim, dim) of full
+    displacements ``x`` (..., n_full) in a periodic cell [energy / length^dim].
+
+    ``g_e = dU_e / dx_2`` is the translational force at an element's second end (the first end
+    carries ``-g_e`` by translation invariance) and ``r_2 - r_1`` the current chord with the
+    images unwrapped (reference chord plus the displacement difference, offsets included).
+    """
+    geo = model.periodic
+    if geo is None:
+        raise ModelError(
+            "the stress tensor needs a periodic cell, whose volume defines it; add "
+            "model.periodic: {box: [...]} to the scene"
+        )
+    el = model.elements
+    nd = model.node_dofs
+    t = np.asarray(el.translation_dofs)
+    xe = model.element_dofs(x)
+    fe = el.internal_force(xe)
+    g = fe[..., nd + t]
+    chord = (el.X2 - el.X1) + xe[..., nd + t] - xe[..., t]
+    return np.einsum("...ea,...eb->...ab", g, chord) / geo.volume
+
+
+_AXES = "xyz"
+
+
+def _stress_component(a: int, b: int):
+    def fn(model, x, fi):
+        return stress_tensor(model, x)[..., a, b]
+
+    fn.__doc__ = f"Virial stress sigma_{_AXES[a]}{_AXES[b]} (periodic cell) [energy / volume]."
+    return fn
+
+
+for _a, _b in ((0, 1), (0, 0), (1, 1), (2, 2), (0, 2), (1, 2)):
+    _reg(
+        f"stress_{_AXES[_a]}{_AXES[_b]}",
+        needs_ea=True,
+        needs_periodic=3 if 2 in (_a, _b) else 2,
+    )(_stress_component(_a, _b))
+
+
+@_reg("pressure", needs_ea=True, needs_periodic=2)
+def _pressure(model, x, fi):
+    """Configurational pressure -tr(sigma)/dim (periodic cell) [energy / volume]."""
+    s = stress_tensor(model, x)
+    return -np.trace(s, axis1=-2, axis2=-1) / model.dimension
+
+
 @dataclass(frozen=True)
 class BoundObservable:
     """An observable resolved against a model; ``control`` adds the zero-variance term."""
@@ -315,6 +394,14 @@ def compile_observables(model, specs) -> list[BoundObservable]:
             raise ModelError(
                 f"observe: {s.name} is a simple-shear observable; add model.shear: "
                 "{gamma: ...} to the scene or drop the observable"
+            )
+        if obs.needs_periodic and (model.periodic is None or model.dimension < obs.needs_periodic):
+            raise ModelError(
+                f"observe: {s.name} is a stress of a periodic cell"
+                + (" in 3D" if obs.needs_periodic == 3 else "")
+                + "; add model.periodic: {box: [...]} to the scene"
+                + (" (and use dimension: 3)" if obs.needs_periodic == 3 else "")
+                + " or drop the observable"
             )
         if obs.per_filament and s.filament is None and len(ids) > 1:
             raise ModelError(

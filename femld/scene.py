@@ -51,8 +51,10 @@ __all__ = [
     "PointLoad",
     "Load",
     "RigidCrosslink",
+    "SpringCrosslink",
     "Crosslink",
     "SimpleShear",
+    "PeriodicCell",
     "ThermalBath",
     "ModelSpec",
     "IntegratorSpec",
@@ -303,7 +305,52 @@ class RigidCrosslink(_Frozen):
     nodes: list[tuple[str, NodeRef]] = Field(min_length=2)
 
 
-Crosslink = Annotated[RigidCrosslink, Field(discriminator="type")]
+class SpringCrosslink(_Frozen):
+    """A compliant linker: a central spring between two filament nodes.
+
+    ``{type: spring, nodes: [[f1, 3], [f2, 5]], k: 100.0, rest_length: 0.02}``.  Energy
+    ``k (l - l0)^2 / 2`` with ``l`` the current node distance [k: force / length]; ``l0``
+    defaults to the reference distance (the linker is unstressed as built), which must then be
+    positive.  ``k_bend`` (default 0) adds a bending stiffness ``EI = k_bend`` to the linker, so
+    that it also resists relative rotation of the two nodes; 0 is a freely hinged spring.  The
+    linker has no drag and no noise of its own (its end nodes have theirs).
+    """
+
+    type: Literal["spring"]
+    nodes: list[tuple[str, NodeRef]] = Field(min_length=2, max_length=2)
+    k: PositiveFinite
+    rest_length: PositiveFinite | None = None
+    k_bend: NonNegativeFinite = 0.0
+
+
+Crosslink = Annotated[RigidCrosslink | SpringCrosslink, Field(discriminator="type")]
+
+
+class PeriodicCell(_Frozen):
+    """A periodic cell with Lees--Edwards shear: ``periodic: {box: [Lx, Ly], gamma: 0.0}``.
+
+    The cell is ``origin + [0, Lx) x [0, Ly) (x [0, Lz))``.  Filaments may extend past it: a
+    filament that leaves the cell continues from the image side (its polyline is given
+    unwrapped).  The image across y is offset by ``gamma * Ly`` along x (Lees--Edwards), the
+    images across x (and z) are not offset.  A rigid crosslink may join nodes that coincide
+    modulo the cell; a spring crosslink joins the nearest images of its two nodes.  The state
+    holds the displacement relative to the affine field ``gamma (y - y0) e_x`` (the solvent is
+    sheared affinely, so the drag acts on the non-affine motion only).  The rigid translation
+    of each connected cluster is fixed at its first node (energy, forces and stress are
+    translation invariant, so no measured quantity changes).
+    """
+
+    box: list[PositiveFinite] = Field(min_length=2, max_length=3)
+    gamma: Finite = 0.0
+    origin: list[Finite] | None = None
+
+    @property
+    def lengths(self) -> list[float]:
+        return [float(v) for v in self.box]
+
+    @property
+    def origin_point(self) -> list[float]:
+        return [0.0] * len(self.box) if self.origin is None else [float(v) for v in self.origin]
 
 
 class SimpleShear(_Frozen):
@@ -382,6 +429,7 @@ class ModelSpec(_Frozen):
     loads: list[Load] = Field(default_factory=list)
     crosslinks: list[Crosslink] = Field(default_factory=list)
     shear: SimpleShear | None = None
+    periodic: PeriodicCell | None = None
     element_options: dict[str, Any] = Field(default_factory=dict)
 
     @field_validator("element")
@@ -402,6 +450,23 @@ class ModelSpec(_Frozen):
                     f"filament {f.id!r} has {f.dimension}D points but the model is "
                     f"dimension: {self.dimension}; give {self.dimension} coordinates per point "
                     "or change dimension"
+                )
+        if self.periodic is not None:
+            pc = self.periodic
+            if self.shear is not None:
+                raise ValueError(
+                    "model.periodic and model.shear exclude each other: a periodic cell is "
+                    "sheared through periodic.gamma (Lees-Edwards), the box protocol through "
+                    "shear.gamma; keep one"
+                )
+            if len(pc.box) != self.dimension:
+                raise ValueError(
+                    f"periodic.box has {len(pc.box)} lengths but the model is dimension: "
+                    f"{self.dimension}; give one cell length per axis"
+                )
+            if pc.origin is not None and len(pc.origin) != self.dimension:
+                raise ValueError(
+                    f"periodic.origin has {len(pc.origin)} components; give {self.dimension}"
                 )
         by_id = {f.id: f for f in self.filaments}
         nodes = {f.id: f.total_elements + 1 for f in self.filaments}

@@ -14,10 +14,23 @@ from typing import Any
 
 import numpy as np
 
-from ..scene import Material, ModelSpec, SimpleShear, ThermalBath
+from ..scene import (
+    Filament,
+    Material,
+    ModelSpec,
+    PeriodicCell,
+    RigidCrosslink,
+    SimpleShear,
+    ThermalBath,
+)
 from .mikado import DEFAULT_MATERIAL, spec_from_paths
 
-__all__ = ["triangular_lattice", "triangular_lattice_modulus", "lattice_points"]
+__all__ = [
+    "triangular_lattice",
+    "periodic_triangular_lattice",
+    "triangular_lattice_modulus",
+    "lattice_points",
+]
 
 
 def lattice_points(spacing: float, rows: int, cols: int) -> np.ndarray:
@@ -111,6 +124,72 @@ def triangular_lattice(
         element=element,
         element_options=element_options,
         shear=shear,
+    )
+
+
+def periodic_triangular_lattice(
+    spacing: float = 1.0,
+    nx: int = 4,
+    ny: int = 4,
+    *,
+    material: Material = DEFAULT_MATERIAL,
+    bath: ThermalBath | None = None,
+    element_options: dict[str, Any] | None = None,
+    gamma: float = 0.0,
+    origin: tuple[float, float] = (0.0, 0.0),
+) -> ModelSpec:
+    r"""A triangular lattice of welded beams filling a periodic cell (2D).
+
+    The cell is ``Lx x Ly = nx a x ny a sqrt(3)/2`` (``ny`` even, so that the lattice tiles it).
+    Every bond is a one-element filament ``b<i>_<k>`` from lattice point ``i`` (inside the
+    cell) along ``0, 60, 120`` degrees (``k = 0, 1, 2``); its far end may lie in the image cell.
+    All bond ends at one lattice point (modulo the cell) are welded by one rigid crosslink.  The
+    response to Lees--Edwards shear is affine: :func:`triangular_lattice_modulus` is the exact
+    modulus for any such cell.  ``origin`` shifts the lattice against the cell (re-cutting).
+    """
+    if not (spacing > 0 and math.isfinite(spacing)):
+        raise ValueError(f"spacing = {spacing}; give a positive lattice constant")
+    if nx < 3 or ny < 2 or ny % 2:
+        raise ValueError(
+            f"nx = {nx}, ny = {ny}; a periodic triangular cell needs nx >= 3 and an even ny >= 2"
+        )
+    if material.EA is None:
+        raise ValueError("a welded lattice needs an extensible material: give material.EA")
+    a = float(spacing)
+    h = a * math.sqrt(3) / 2
+    Lx, Ly = nx * a, ny * h
+    o = np.asarray(origin, float)
+    dirs = [(1.0, 0.0), (0.5, math.sqrt(3) / 2), (-0.5, math.sqrt(3) / 2)]
+    steps = [(1, 0), (0, 1), (-1, 1)]  # (dm, dn) of each bond in lattice coordinates
+
+    def wrap(m: int, n: int) -> tuple[int, int]:
+        # (m, n) -> (m', n') in the cell: n + ny moves x by ny/2 bonds
+        m2 = m + (n // ny) * (ny // 2)
+        return (m2 % nx, n % ny)
+
+    filaments, at = [], {}
+    for n in range(ny):
+        for m in range(nx):
+            p = o + np.array([((m + 0.5 * n) * a) % Lx, n * h])
+            for k, (d, st) in enumerate(zip(dirs, steps, strict=True)):
+                fid = f"b{n * nx + m}_{k}"
+                q = p + a * np.asarray(d)
+                filaments.append(
+                    Filament(
+                        id=fid, points=[p.tolist(), q.tolist()], n_elements=1, material=material
+                    )
+                )
+                at.setdefault((m, n), []).append((fid, 0))
+                at.setdefault(wrap(m + st[0], n + st[1]), []).append((fid, 1))
+    crosslinks = [RigidCrosslink(type="rigid", nodes=v) for _, v in sorted(at.items())]
+    return ModelSpec(
+        dimension=2,
+        element="beam2d",
+        bath=bath,
+        filaments=filaments,
+        crosslinks=crosslinks,
+        periodic=PeriodicCell(box=[Lx, Ly], gamma=gamma, origin=o.tolist()),
+        element_options=dict(element_options or {}),
     )
 
 
