@@ -209,6 +209,16 @@ class Model:
                 "axial direction of one filament is transverse for another, so an "
                 "inextensible small-deflection (linear) model is not defined there"
             )
+        if box is not None:
+            longest = float(
+                np.linalg.norm(X[element_nodes[:, 1]] - X[element_nodes[:, 0]], axis=1).max()
+            )
+            if np.any(box < 2.0 * longest):
+                raise ModelError(
+                    f"periodic.box {box.tolist()} is smaller than twice the longest element "
+                    f"({longest:.4g}): an element would meet its own image; enlarge the box or "
+                    "refine the filaments (more elements per segment)"
+                )
         # spring crosslinks become two-node linker elements (axial stiffness k l0, bending
         # stiffness k_bend, no drag), appended after the filament elements
         n_fil_el = n_el
@@ -293,14 +303,14 @@ class Model:
         linker = np.arange(n_fil_el, n_el, dtype=np.int64)
         is_linker = np.zeros(n_el, bool)
         is_linker[linker] = True
-        if box is not None:
-            longest = float(elements.length[:n_fil_el].max())
-            if np.any(box < 2.0 * longest):
+        if len(linker):
+            try:
+                elements.set_central(is_linker)
+            except NotImplementedError as e:
                 raise ModelError(
-                    f"periodic.box {box.tolist()} is smaller than twice the longest element "
-                    f"({longest:.4g}): an element would meet its own image; enlarge the box or "
-                    "refine the filaments (more elements per segment)"
-                )
+                    f"model.crosslinks: spring crosslinks need an element with a central-"
+                    f"spring form ({e}); use beam2d or beam3d, or rigid crosslinks"
+                ) from None
         dofmap = (element_nodes[:, :, None] * nd + np.arange(nd)).reshape(n_el, 2 * nd)
         n_full = n_nodes * nd
 
@@ -635,6 +645,46 @@ class Model:
             else ("ux", "uy", "uz", "theta_x", "theta_y", "theta_z")
         )
         return f"filament {self.filaments[fi].id!r} node {j} ({names[comp]})"
+
+    def filament_reference(self, fi: int) -> np.ndarray:
+        """Points ``R`` (k, dim) such that the nodes of filament ``fi`` are drawn at
+        ``R + u[nodes]``: ``X[nodes]`` in general; in a periodic cell the filament's own
+        unwrapped vertices (plus the constant image offsets), so that a filament crossing the
+        cell boundary is drawn as one continuous line."""
+        m = self.filaments[fi]
+        if self.element_offset is None:
+            return self.X[m.nodes]
+        t = np.asarray(self.elements.translation_dofs)
+        nd = self.node_dofs
+        el = m.elements
+        R = np.concatenate([self.elements.X1[el], self.elements.X2[el[-1:]]])
+        off = np.concatenate(
+            [self.element_offset[el][:, t], self.element_offset[el[-1:]][:, nd + t]]
+        )
+        return R + off
+
+    def element_end_positions(self, x: np.ndarray) -> np.ndarray:
+        """Current positions (..., n_el, 2, dim) of the element ends as each element sees them
+        (images unwrapped) for full displacements ``x`` (..., n_full)."""
+        t = np.asarray(self.elements.translation_dofs)
+        nd = self.node_dofs
+        xe = self.element_dofs(x)
+        X = np.stack([self.elements.X1, self.elements.X2], axis=1)
+        return X + np.stack([xe[..., t], xe[..., nd + t]], axis=-2)
+
+    def wrap(self, r: np.ndarray) -> np.ndarray:
+        """Fold points ``r`` (..., dim) into the periodic cell, Lees--Edwards images included
+        (crossing y shifts x by ``gamma Ly``); the identity without a periodic cell."""
+        geo = self.periodic
+        if geo is None:
+            return np.asarray(r, float)
+        r = np.array(r, float, copy=True)
+        ny = np.floor((r[..., 1] - geo.origin[1]) / geo.box[1])
+        r[..., 1] -= ny * geo.box[1]
+        r[..., 0] -= ny * geo.gamma * geo.box[1]
+        for a in [0] + list(range(2, self.dimension)):
+            r[..., a] -= np.floor((r[..., a] - geo.origin[a]) / geo.box[a]) * geo.box[a]
+        return r
 
     def affine_displacement(self, gamma: float | None = None) -> np.ndarray:
         """Full displacement of the affinely sheared network, ``u = (gamma (y - y_b), 0)``."""

@@ -157,6 +157,14 @@ class ElementBatch(ABC):
         """Nodal loads of a unit uniform axial load, shape (n_el, 1, 2 node_dofs)."""
 
     # -- nonlinear (finite deflection) ----------------------------------------------------------
+    def set_central(self, mask: np.ndarray) -> None:
+        """Make the elements ``mask`` (n_el,) bool central springs: their axial strain is the
+        chord's alone, ``(l - l0)/l0`` (co-rotational) or ``du/l0 + |dw|^2 / (2 l0^2)`` (fixed
+        frame), with no contribution of the end rotations, so the energy is ``k (l - l0)^2 / 2``
+        with ``k = EA / l0`` plus the bending energy of their ``EI``.  Spring crosslinks use it;
+        an element type that cannot do this raises :class:`NotImplementedError`."""
+        raise NotImplementedError(f"element {self.name!r} has no central-spring form")
+
     @abstractmethod
     def energy(self, xe: np.ndarray) -> np.ndarray:
         """Elastic energy of each element for global element DOFs ``xe`` (..., n_el, 2 nd)."""

@@ -194,6 +194,22 @@ class Beam2D(ElementBatch):
         self._h = hermite_matrices(self.length)
         self._sg, self._wg = gauss_legendre(5)
         self._Bg = hermite_slopes(self.length, self._sg)  # (n_el, 5, 4)
+        self._bow = np.ones(self.n_el)  # 0 for central springs (see set_central)
+
+    def set_central(self, mask: np.ndarray) -> None:
+        mask = np.asarray(mask, bool)
+        L = self.length[mask]
+        chord = np.zeros((len(L), 4, 4))
+        chord[:, [0, 2], [0, 2]] = 1.0
+        chord[:, [0, 2], [2, 0]] = -1.0
+        self._h = dict(self._h)
+        self._h["geom"] = self._h["geom"].copy()
+        self._h["geom"][mask] = chord / L[:, None, None]  # int (dw/l0)^2 dx = dw^2 / l0
+        self._Bg = self._Bg.copy()
+        slope = np.zeros((len(L), 4))
+        slope[:, 0], slope[:, 2] = -1.0 / L, 1.0 / L
+        self._Bg[mask] = slope[:, None, :]
+        self._bow = np.where(mask, 0.0, 1.0)
 
     @property
     def quadratic_strain(self) -> bool:
@@ -282,8 +298,9 @@ class Beam2D(ElementBatch):
         # beta = 0 whatever the reference direction, exact up to |beta| < pi
         beta = np.arctan2(c0[:, 0] * dc[..., 1] - c0[:, 1] * dc[..., 0], l0**2 + c0dc)
         p1, p2 = xe[..., 2] - beta, xe[..., 5] - beta
-        eps = dl / l0 + (2 * p1**2 - p1 * p2 + 2 * p2**2) / 30.0
-        Nl0 = EA * l0 * eps
+        bow = self._bow  # the end rotations' share of the strain (0 for central springs)
+        eps = dl / l0 + bow * (2 * p1**2 - p1 * p2 + 2 * p2**2) / 30.0
+        Nl0 = EA * l0 * eps * bow
         M1 = Nl0 * (4 * p1 - p2) / 30.0 + (EI / l0) * (4 * p1 + 2 * p2)
         M2 = Nl0 * (4 * p2 - p1) / 30.0 + (EI / l0) * (4 * p2 + 2 * p1)
         return {
@@ -325,12 +342,15 @@ class Beam2D(ElementBatch):
             ],
             axis=-2,
         )
-        a = np.stack([one / l0, (4 * p1 - p2) / 30.0, (4 * p2 - p1) / 30.0], axis=-1)
+        bow = self._bow
+        a = np.stack([one / l0, bow * (4 * p1 - p2) / 30.0, bow * (4 * p2 - p1) / 30.0], axis=-1)
         EAl0 = EA * l0
         HU = EAl0[:, None, None] * (a[..., :, None] * a[..., None, :])
         Hq = np.array([[4.0, -1.0], [-1.0, 4.0]]) / 30.0
         Hb = np.array([[4.0, 2.0], [2.0, 4.0]])
-        HU[..., 1:, 1:] += (EAl0 * k["eps"])[..., None, None] * Hq + (EI / l0)[:, None, None] * Hb
+        HU[..., 1:, 1:] += (EAl0 * k["eps"] * bow)[..., None, None] * Hq + (EI / l0)[
+            :, None, None
+        ] * Hb
         K = np.swapaxes(J, -1, -2) @ (HU @ J)
         # sum_k dU/dg_k d2g_k/dx2: d2l/dc2 = n n^T / l, d2phi_i/dc2 = (n e^T + e n^T) / l^2
         ne = n[..., :, None] * e[..., None, :]

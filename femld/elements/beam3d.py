@@ -265,9 +265,24 @@ class Beam3D(ElementBatch):
             BB = np.einsum("egi,egj->egij", B, B)
             self._M = np.zeros((n, sg.size, 10, 10))
             self._M[:, :, _V, _V] = self._M[:, :, _W, _W] = BB
+        self._bow = np.ones(n)  # 0 for central springs (see set_central)
         self._Kb = np.zeros((n, 10, 10))
         self._Kb[:, _V, _V] = self._Kb[:, _W, _W] = self.EI[:, None, None] * self._h["bend"]
         self._set_frame(frame(self.tangent)[:, 1])
+
+    def set_central(self, mask: np.ndarray) -> None:
+        mask = np.asarray(mask, bool)
+        h = self.length[mask]
+        chord = np.zeros((len(h), 4, 4))
+        chord[:, [0, 2], [0, 2]] = 1.0
+        chord[:, [0, 2], [2, 0]] = -1.0
+        chord /= (h**2)[:, None, None]  # eps = du/l0 + |dw|^2 / (2 l0^2)
+        idx = np.flatnonzero(mask)
+        for M in {id(self._Mavg): self._Mavg, id(self._M): self._M}.values():
+            M[idx] = 0.0
+            M[idx, :, _V, _V] = chord[:, None]
+            M[idx, :, _W, _W] = chord[:, None]
+        self._bow = np.where(mask, 0.0, 1.0)
 
     def _set_frame(self, e2: np.ndarray) -> None:
         """Build ``R``, ``T`` and ``L`` for unit normals ``e2`` (n_el, 3) orthogonal to ``e1``.
@@ -379,7 +394,10 @@ class Beam3D(ElementBatch):
             k[f"psi{i}"], k[f"psi_s{i}"], k[f"psi_a{i}"] = psi, psi_s, psi_a
             k[f"phi{i}"] = psi[..., None] * p
         f1, f2 = k["phi1"], k["phi2"]
-        k["eps"] = dl / self.length + (2 * _dot(f1, f1) - _dot(f1, f2) + 2 * _dot(f2, f2)) / 30.0
+        bow = self._bow  # the end rotations' share of the strain (0 for central springs)
+        k["eps"] = (
+            dl / self.length + bow * (2 * _dot(f1, f1) - _dot(f1, f2) + 2 * _dot(f2, f2)) / 30.0
+        )
         return k
 
     def _cr_energy(self, xe):
@@ -392,7 +410,7 @@ class Beam3D(ElementBatch):
         k = self._cr_state(xe)
         l0 = self.length
         f1, f2, e, l = k["phi1"], k["phi2"], k["e"], k["l"]
-        Nl0 = (self.EA * l0 * k["eps"])[..., None] / 30.0
+        Nl0 = (self.EA * l0 * k["eps"] * self._bow)[..., None] / 30.0
         EIl = (self.EI / l0)[:, None]
         G = {
             1: Nl0 * (4 * f1 - f2) + EIl * (4 * f1 + 2 * f2),  # dU/dphi_1

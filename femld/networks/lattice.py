@@ -137,6 +137,8 @@ def periodic_triangular_lattice(
     element_options: dict[str, Any] | None = None,
     gamma: float = 0.0,
     origin: tuple[float, float] = (0.0, 0.0),
+    jitter: float = 0.0,
+    seed: int = 0,
 ) -> ModelSpec:
     r"""A triangular lattice of welded beams filling a periodic cell (2D).
 
@@ -146,6 +148,8 @@ def periodic_triangular_lattice(
     All bond ends at one lattice point (modulo the cell) are welded by one rigid crosslink.  The
     response to Lees--Edwards shear is affine: :func:`triangular_lattice_modulus` is the exact
     modulus for any such cell.  ``origin`` shifts the lattice against the cell (re-cutting).
+    ``jitter > 0`` moves every lattice point by a random vector of length up to ``jitter * a``
+    (the same for all its images; ``seed`` picks it): a disordered, non-affine network.
     """
     if not (spacing > 0 and math.isfinite(spacing)):
         raise ValueError(f"spacing = {spacing}; give a positive lattice constant")
@@ -167,13 +171,18 @@ def periodic_triangular_lattice(
         m2 = m + (n // ny) * (ny // 2)
         return (m2 % nx, n % ny)
 
+    rng = np.random.default_rng(seed)
+    r = jitter * a * np.sqrt(rng.random((nx, ny)))
+    phi = 2 * np.pi * rng.random((nx, ny))
+    dj = np.stack([r * np.cos(phi), r * np.sin(phi)], axis=-1)  # (nx, ny, 2)
     filaments, at = [], {}
     for n in range(ny):
         for m in range(nx):
-            p = o + np.array([((m + 0.5 * n) * a) % Lx, n * h])
+            base = o + np.array([((m + 0.5 * n) * a) % Lx, n * h])
+            p = base + dj[m, n]
             for k, (d, st) in enumerate(zip(dirs, steps, strict=True)):
                 fid = f"b{n * nx + m}_{k}"
-                q = p + a * np.asarray(d)
+                q = base + a * np.asarray(d) + dj[wrap(m + st[0], n + st[1])]
                 filaments.append(
                     Filament(
                         id=fid, points=[p.tolist(), q.tolist()], n_elements=1, material=material

@@ -549,7 +549,8 @@ def _plot_shapes(ax, rec, model, n_shapes, member, tau) -> None:
         pos = X + scale * (pos - X)
         color = cmap(c / max(1, len(picks) - 1))
         for k, m in enumerate(model.filaments):
-            p = pos[m.nodes]
+            R = model.filament_reference(k)  # unwrapped in a periodic cell
+            p = R + scale * (pos[m.nodes] - X[m.nodes])
             t = f"t = {rec.times[i] / tau:.3g} tau_1" if tau else f"t = {rec.times[i]:.4g}"
             label = t if k == 0 else None
             ax.plot(*[p[:, a] for a in range(dim)], color=color, lw=1.2, label=label)

@@ -251,10 +251,10 @@ class RerunReporter(Reporter):
         self._fils = [
             (
                 f"filaments/{entity_part(m.id)}",
-                model.X[m.nodes],
+                model.filament_reference(i),
                 m.nodes[:, None] * model.node_dofs + np.asarray(model.elements.translation_dofs),
             )
-            for m in model.filaments
+            for i, m in enumerate(model.filaments)
         ]
         # stable entity numbering for the row ids
         self._eid = {E_STATE: 1}

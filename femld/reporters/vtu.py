@@ -98,10 +98,21 @@ def write_vtu_frame(model, x: np.ndarray, path: str | Path) -> Path:
     x = np.asarray(x, float)
     u = x[translation_index(model)]
     fields = element_fields(model, x)
+    points, cells, disp = _pad3(model.X + u), np.asarray(model.element_nodes, np.int64), u
+    if model.periodic is not None:
+        # periodic cell: each element gets its own two points, its first end folded into the
+        # cell and the second one following along the chord (no line spans the whole cell)
+        ends = model.element_end_positions(x)  # (n_el, 2, dim)
+        first = model.wrap(ends[:, 0])
+        shift = first - ends[:, 0]
+        pts = (ends + shift[:, None, :]).reshape(-1, model.dimension)
+        points = _pad3(pts)
+        cells = np.arange(2 * model.n_elements, dtype=np.int64).reshape(-1, 2)
+        disp = u[model.element_nodes].reshape(-1, model.dimension)
     mesh = meshio.Mesh(
-        points=_pad3(model.X + u),
-        cells=[("line", np.asarray(model.element_nodes, np.int64))],
-        point_data={"displacement": _pad3(u)},
+        points=points,
+        cells=[("line", cells)],
+        point_data={"displacement": _pad3(disp)},
         cell_data={
             "axial_force": [fields["axial_force"]],
             "curvature": [fields["curvature"]],

@@ -1,0 +1,274 @@
+"""Periodic cells with Lees--Edwards shear: exact moduli, the virial stress, invariances, the
+explicit-image geometry, spring crosslinks and bad input."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from femld.assembly import internal_force, total_energy
+from femld.model import Model, ModelError
+from femld.networks.lattice import periodic_triangular_lattice, triangular_lattice_modulus
+from femld.networks.periodic import linear_spectrum, periodic_modulus, strain_direction
+from femld.observables import stress_tensor
+from femld.scene import Material, ModelSpec, SceneError
+from femld.static import solve_static
+
+MAT = Material(EI=0.01, EA=10.0)
+FRAMES = [{}, {"frame": "corotational"}]
+
+
+def lattice(nx=4, ny=4, **kw):
+    return Model.from_spec(periodic_triangular_lattice(1.0, nx, ny, material=MAT, **kw))
+
+
+# -- exact linear modulus ------------------------------------------------------------------------
+@pytest.mark.parametrize("opts", FRAMES, ids=["fixed", "corotational"])
+@pytest.mark.parametrize("nx,ny", [(3, 4), (4, 2 * 3), (7, 8), (12, 12)])
+def test_triangular_lattice_modulus_is_exact_for_any_cell(opts, nx, ny):
+    m = lattice(nx, ny, element_options=opts)
+    G = periodic_modulus(m)
+    Gth = triangular_lattice_modulus(MAT.EA, MAT.EI, 1.0)
+    assert abs(G / Gth - 1) < 1e-8, (nx, ny, G, Gth)
+
+
+def test_spectrum_limits():
+    """G* -> G0 as omega -> 0 with G'' ~ omega; G* -> the affine modulus as omega -> inf."""
+    m = lattice(4, 4, jitter=0.2, seed=1)
+    G0 = periodic_modulus(m)
+    w = np.array([1e-6, 1e-5])
+    Gs = linear_spectrum(m, w)
+    assert np.all(np.abs(Gs.real / G0 - 1) < 1e-6)
+    slope = np.log(Gs.imag[1] / Gs.imag[0]) / np.log(w[1] / w[0])
+    assert abs(slope - 1) < 1e-4, slope
+    b = strain_direction(m)
+    from femld.assembly import _block_diag
+
+    Kb = _block_diag(m.elements.tangent_stiffness(m.element_dofs(m.full(np.zeros(m.n_red)))))
+    G_aff = float(b @ (Kb @ b)) / m.periodic.volume
+    assert abs(linear_spectrum(m, [1e12])[0].real / G_aff - 1) < 1e-6
+    assert G_aff > G0  # a disordered lattice relaxes non-affinely
+
+
+# -- virial stress against the energy derivative --------------------------------------------------
+@pytest.mark.parametrize("opts", FRAMES, ids=["fixed", "corotational"])
+def test_virial_shear_stress_equals_energy_derivative_at_equilibrium(opts):
+    gamma = 0.04
+    m = lattice(5, 6, jitter=0.25, seed=3, gamma=gamma, element_options=opts)
+    q = solve_static(m, tol=1e-13).q
+    x = m.full(q)
+    V = m.periodic.volume
+    sigma = stress_tensor(m, x[None])[0]
+    # dU/dgamma at fixed q: the element forces along d x_e / d gamma
+    fe = m.elements.internal_force(m.element_dofs(x))
+    dU = float(fe.ravel() @ strain_direction(m))
+    assert abs(sigma[0, 1] * V - dU) < 1e-10 * abs(dU), (sigma[0, 1] * V, dU)
+    # and the relaxed energy's derivative by central differences (O(h^2))
+    h = 1e-4
+
+    def relaxed(g):
+        mg = lattice(5, 6, jitter=0.25, seed=3, gamma=g, element_options=opts)
+        return float(total_energy(mg, solve_static(mg, q0=q, tol=1e-13).q[None])[0])
+
+    dfd = (relaxed(gamma + h) - relaxed(gamma - h)) / (2 * h)
+    assert abs(dfd - dU) < 1e-6 * abs(dU), (dfd, dU)
+    assert np.linalg.norm(internal_force(m, q[None])) < 1e-9 * np.abs(fe).max()
+
+
+def test_stress_vanishes_unstrained_and_is_linear_at_small_strain():
+    m0 = lattice(4, 4, jitter=0.2, seed=5)
+    x0 = m0.full(np.zeros(m0.n_red))
+    assert np.abs(stress_tensor(m0, x0[None])).max() < 1e-14
+    g = 1e-6
+    mg = lattice(4, 4, jitter=0.2, seed=5, gamma=g)
+    sig = stress_tensor(mg, mg.full(solve_static(mg, tol=1e-14).q)[None])[0]
+    assert abs(sig[0, 1] / (g * periodic_modulus(m0)) - 1) < 1e-4
+
+
+# -- invariances ----------------------------------------------------------------------------------
+def _translated(spec: ModelSpec, v) -> ModelSpec:
+    v = np.asarray(v, float)
+    fils = [
+        f.model_copy(update={"points": (np.asarray(f.points) + v).tolist()}) for f in spec.filaments
+    ]
+    pc = spec.periodic
+    pc = pc.model_copy(update={"origin": (np.asarray(pc.origin_point) + v).tolist()})
+    return spec.model_copy(update={"filaments": fils, "periodic": pc})
+
+
+@settings(max_examples=15, deadline=None)
+@given(
+    v=st.tuples(st.floats(-7.0, 7.0), st.floats(-7.0, 7.0)),
+    seed=st.integers(0, 2**16),
+)
+def test_translation_changes_no_energy_force_or_stress(v, seed):
+    spec = periodic_triangular_lattice(1.0, 4, 4, material=MAT, jitter=0.2, seed=3, gamma=0.03)
+    a, b = Model.from_spec(spec), Model.from_spec(_translated(spec, v))
+    assert a.n_red == b.n_red
+    rng = np.random.default_rng(seed)
+    q = 0.01 * rng.standard_normal((2, a.n_red))
+    for m_ in (a, b):
+        assert m_.periodic.pinned.tolist() == [0]
+    np.testing.assert_allclose(total_energy(a, q), total_energy(b, q), rtol=1e-9, atol=1e-12)
+    np.testing.assert_allclose(internal_force(a, q), internal_force(b, q), rtol=1e-8, atol=1e-10)
+    np.testing.assert_allclose(
+        stress_tensor(a, a.full(q)), stress_tensor(b, b.full(q)), rtol=1e-8, atol=1e-10
+    )
+
+
+@settings(max_examples=10, deadline=None)
+@given(o=st.tuples(st.floats(0.0, 1.0), st.floats(0.0, 0.866)))
+def test_recutting_the_cell_changes_no_relaxed_energy_or_stress(o):
+    """Shifting the lattice against the cell boundary (a different cut) at gamma = 0.03."""
+    ref = lattice(4, 4, gamma=0.03)
+    cut = lattice(4, 4, gamma=0.03, origin=o)
+    qa, qb = (solve_static(m_, tol=1e-13).q for m_ in (ref, cut))
+    Ua = total_energy(ref, qa[None])[0]
+    Ub = total_energy(cut, qb[None])[0]
+    assert abs(Ua - Ub) < 1e-9 * abs(Ua)
+    sa = stress_tensor(ref, ref.full(qa)[None])[0]
+    sb = stress_tensor(cut, cut.full(qb)[None])[0]
+    np.testing.assert_allclose(sa, sb, rtol=1e-8, atol=1e-10 * np.abs(sa).max())
+
+
+# -- Lees-Edwards against explicit images ---------------------------------------------------------
+def test_lees_edwards_equals_an_explicitly_tiled_network():
+    """Energy per element of the sheared periodic model at its relaxed state equals that of a
+    3 x 3 tiling of the cell, built at gamma = 0 without periodicity and given the affine
+    displacement gamma y e_x plus the periodic non-affine part."""
+    gamma = 0.05
+    spec = periodic_triangular_lattice(1.0, 4, 4, material=MAT, jitter=0.2, seed=7, gamma=gamma)
+    m = Model.from_spec(spec)
+    q = solve_static(m, tol=1e-13).q
+    x = m.full(q)
+    Lx, Ly = m.periodic.box
+    w_node = x.reshape(len(m.X), -1)[:, :2] - m.periodic.affine(m.X)  # non-affine part
+    # tiled copy: filaments translated by (i Lx, j Ly); each tile node maps back to a cell node
+    from femld.scene import Clamp, Filament
+
+    fils = []
+    for i in (-1, 0, 1):
+        for j in (-1, 0, 1):
+            for f in spec.filaments:
+                P = np.asarray(f.points) + [i * Lx, j * Ly]
+                fils.append(
+                    Filament(id=f"{f.id}@{i}{j}", points=P.tolist(), n_elements=1, material=MAT)
+                )
+    # one clamp per (separate) bond keeps the model constrained; supports do not enter the
+    # element energies compared below
+    tiled = ModelSpec(
+        dimension=2,
+        element="beam2d",
+        filaments=fils,
+        supports=[Clamp(type="clamp", filament=f.id, at=0) for f in fils],
+    )
+    mt = Model.from_spec(tiled)
+    # displacement of each tile node: the cell node it images, plus the affine field
+    k = 0
+    xt = np.zeros(mt.n_full)
+    nd = mt.node_dofs
+    for _ in range(9):
+        if True:
+            for fi in range(len(spec.filaments)):
+                mesh = mt.filaments[k]
+                R = mt.X[mesh.nodes]
+                src = m.filaments[fi].nodes
+                for jn, node in enumerate(mesh.nodes):
+                    u = w_node[src[jn]] + [gamma * R[jn, 1], 0.0]
+                    xt[node * nd : node * nd + 2] = u
+                    xt[node * nd + 2] = x[src[jn] * m.node_dofs + 2]
+                k += 1
+    Ue_t = mt.elements.energy(mt.element_dofs(xt))
+    Ue_p = m.elements.energy(m.element_dofs(x))
+    n = len(spec.filaments)
+    middle = Ue_t.reshape(9, n)[4]  # tile (0, 0)
+    np.testing.assert_allclose(middle, Ue_p, rtol=1e-9, atol=1e-14 * Ue_p.max())
+    for t in range(9):  # every tile is the same network
+        np.testing.assert_allclose(Ue_t.reshape(9, n)[t], Ue_p, rtol=1e-9, atol=1e-14 * Ue_p.max())
+
+
+# -- spring crosslinks ----------------------------------------------------------------------------
+def _two_rods(k=3.0, rest=None, k_bend=0.0, periodic=None):
+    from femld.scene import Filament, SpringCrosslink
+
+    f1 = Filament(id="a", points=[[0, 0], [1, 0]], n_elements=2, material=MAT)
+    f2 = Filament(id="b", points=[[0, 0.2], [1, 0.2]], n_elements=2, material=MAT)
+    from femld.scene import Clamp
+
+    return ModelSpec(
+        filaments=[f1, f2],
+        crosslinks=[
+            SpringCrosslink(
+                type="spring", nodes=[("a", 1), ("b", 1)], k=k, rest_length=rest, k_bend=k_bend
+            )
+        ],
+        supports=[Clamp(type="clamp", filament="a", at=0), Clamp(type="clamp", filament="b", at=0)],
+        element_options={"frame": "corotational"},
+    )
+
+
+def test_spring_crosslink_energy_is_k_stretch_squared_over_two():
+    m = Model.from_spec(_two_rods(k=3.0))
+    assert m.n_elements == 5 and m.linker_elements.tolist() == [4]
+    rng = np.random.default_rng(0)
+    for _ in range(5):
+        x = 0.02 * rng.standard_normal(m.n_full)
+        xe = m.element_dofs(x)
+        U = m.elements.energy(xe)[4]
+        ends = m.element_end_positions(x)[4]
+        l = np.linalg.norm(ends[1] - ends[0])
+        assert abs(U - 0.5 * 3.0 * (l - 0.2) ** 2) < 1e-12
+    # no drag on the linker
+    Ce = m.C_full.toarray()
+    assert np.allclose(
+        Ce, Model.from_spec(_two_rods().model_copy(update={"crosslinks": []})).C_full.toarray()
+    )
+
+
+def test_spring_rest_length_prestresses():
+    m = Model.from_spec(_two_rods(k=3.0, rest=0.1))
+    x = np.zeros(m.n_full)
+    U = m.elements.energy(m.element_dofs(x))[4]
+    assert abs(U - 0.5 * 3.0 * 0.1**2) < 1e-13
+    q = solve_static(m, tol=1e-12).q
+    ends = m.element_end_positions(m.full(q))[4]
+    l = np.linalg.norm(ends[1] - ends[0])
+    assert 0.1 < l < 0.2  # pulled together against the bending of the rods
+
+
+def test_forces_and_tangents_match_finite_differences_with_springs_and_images():
+    from femld.assembly import tangent_stiffness
+
+    m = lattice(4, 4, jitter=0.2, seed=2, gamma=0.02, element_options={"frame": "corotational"})
+    rng = np.random.default_rng(1)
+    q = 0.01 * rng.standard_normal(m.n_red)
+    g = internal_force(m, q[None])[0]
+    K = tangent_stiffness(m, q).toarray()
+    h = 1e-6
+    for i in rng.choice(m.n_red, 8, replace=False):
+        e = np.zeros(m.n_red)
+        e[i] = h
+        fd = (total_energy(m, (q + e)[None])[0] - total_energy(m, (q - e)[None])[0]) / (2 * h)
+        assert abs(fd - g[i]) < 1e-6 * max(1.0, np.abs(g).max())
+        kd = (internal_force(m, (q + e)[None])[0] - internal_force(m, (q - e)[None])[0]) / (2 * h)
+        assert np.abs(kd - K[:, i]).max() < 1e-5 * np.abs(K).max()
+
+
+# -- bad input ------------------------------------------------------------------------------------
+def test_periodic_bad_input():
+    spec = periodic_triangular_lattice(1.0, 4, 4, material=MAT)
+    d = spec.model_dump()
+    with pytest.raises((SceneError, ValueError), match="exclude each other"):
+        ModelSpec.model_validate({**d, "shear": {"gamma": 0.1}})
+    with pytest.raises((SceneError, ValueError), match="one cell length per axis"):
+        ModelSpec.model_validate({**d, "periodic": {"box": [4.0, 3.0, 1.0]}})
+    with pytest.raises(ModelError, match="twice the longest element"):
+        Model.from_spec(ModelSpec.model_validate({**d, "periodic": {"box": [1.5, 1.5]}}))
+    sup = [{"type": "hinge", "filament": spec.filaments[0].id, "at": 0}]  # at the origin corner
+    with pytest.raises(ModelError, match="on a face of the periodic cell"):
+        Model.from_spec(ModelSpec.model_validate({**d, "supports": sup}))
+    lin = {**d, "filaments": [{**f, "material": {"EI": 1.0}} for f in d["filaments"]]}
+    with pytest.raises(ModelError, match="needs material.EA"):
+        Model.from_spec(ModelSpec.model_validate({**lin, "crosslinks": []}))
