@@ -101,6 +101,7 @@ class ForceEvaluator:
         G = model.element_gather.tocsr()
         self.k = 2 * model.node_dofs
         self.n_el = model.n_elements
+        self._strain_version = model.strain_version
         self.x0e = model.x0[model.dofmap.ravel()]
         if model.element_offset is not None:  # periodic images, spring pre-stretch
             self.x0e = self.x0e + model.element_offset.ravel()
@@ -117,6 +118,7 @@ class ForceEvaluator:
         Kb = _block_diag(el.bending_stiffness())
         Kr = (G.T @ Kb @ G).tocsr()
         self.Kr = Kr.toarray() if self.dense else Kr
+        self._Kb = Kb
         self.c = np.asarray(G.T @ (Kb @ self.x0e))
         self.stretch = el.EA is not None
         if self.stretch:
@@ -137,14 +139,31 @@ class ForceEvaluator:
         """``x @ M`` for a dense or sparse ``M`` (x has a leading ensemble axis)."""
         return x @ M if self.dense else (M.T @ x.T).T
 
+    def sync(self) -> None:
+        """Follow a strain imposed on the model since the last call
+        (:meth:`femld.model.Model.impose_strain`): refresh the prescribed element DOFs."""
+        m = self.model
+        if self._strain_version == m.strain_version:
+            return
+        self._strain_version = m.strain_version
+        x0e = m.x0[m.dofmap.ravel()]
+        if m.element_offset is not None:
+            x0e = x0e + m.element_offset.ravel()
+        self.x0e = x0e
+        if self.quadratic:
+            G = m.element_gather
+            self.c = np.asarray(G.T @ (self._Kb @ x0e))
+
     def element_dofs(self, q: np.ndarray) -> np.ndarray:
         """Element DOFs (B, n_el, 2nd) of reduced states ``q`` (B, n_red)."""
+        self.sync()
         xe = self._mul(q, self.GT) + self.x0e
         return xe.reshape(q.shape[:-1] + (self.n_el, self.k))
 
     def residual(self, q: np.ndarray) -> np.ndarray:
         """External minus internal force in reduced coordinates, shape (B, n_red)."""
         B = q.shape[0]
+        self.sync()
         if not self.quadratic:
             fe = self.model.elements.internal_force(self.element_dofs(q))
             return self.f - self._mul(fe.reshape(B, -1), self.G)
@@ -216,6 +235,14 @@ class CondensedForce(ForceEvaluator):
         Newton tolerance and iteration cap of the non-quadratic path (see
         :class:`FastEquilibrium`).
     """
+
+    def sync(self) -> None:
+        if self._strain_version != self.model.strain_version and not self.generic:
+            raise NotImplementedError(
+                "the condensed fast-axial force of the fixed frame does not follow an imposed "
+                "strain; time-dependent strain protocols use the implicit integrator"
+            )
+        super().sync()
 
     def __init__(self, model, fast: np.ndarray, strain_tol: float = 1e-12, max_iter: int = 30):
         super().__init__(model)

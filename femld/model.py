@@ -545,6 +545,47 @@ class Model:
         model.check_constrained()
         return model
 
+    # -- imposed strain -----------------------------------------------------------------------
+    @property
+    def strain_version(self) -> int:
+        """Counter of :meth:`impose_strain` calls (evaluators compare it to refresh)."""
+        return self.__dict__.get("_strain_version", 0)
+
+    @property
+    def imposed_strain(self) -> float:
+        """The shear strain imposed now: ``periodic.gamma`` or ``shear.gamma``."""
+        if self.periodic is not None:
+            return self.periodic.gamma
+        return self._need_shear().gamma
+
+    def impose_strain(self, gamma: float) -> None:
+        """Set the imposed shear strain in place: the Lees--Edwards ``gamma`` of a periodic
+        cell (affine part of ``x0`` and image offsets), or the plate displacement
+        ``gamma H`` of a ``model.shear`` scene.  The one mutation a model allows, for
+        time-dependent protocols (oscillatory shear); force evaluators follow it through
+        :attr:`strain_version`.  Cached reduced quantities (``f``, ``K``) do not depend on it
+        for extensible models, which are the only ones such protocols run.
+        """
+        from dataclasses import replace
+
+        g = float(gamma)
+        nd = self.node_dofs
+        tx = self.elements.translation_dofs[0]
+        if self.periodic is not None:
+            geo = self.periodic
+            dg = g - geo.gamma
+            self.x0[np.arange(len(self.X)) * nd + tx] += dg * (self.X[:, 1] - geo.origin[1])
+            geo = replace(geo, gamma=g)
+            object.__setattr__(self, "periodic", geo)
+            self.element_offset.reshape(self.n_elements, 2, nd)[
+                :, :, list(self.elements.translation_dofs)
+            ] = geo.end_shift()
+        else:
+            sh = self._need_shear()
+            self.x0[sh.top * nd + tx] = g * sh.height
+            object.__setattr__(self, "shear", replace(sh, gamma=g, delta=g * sh.height))
+        object.__setattr__(self, "_strain_version", self.strain_version + 1)
+
     # -- derived quantities ---------------------------------------------------------------------
     @property
     def dimension(self) -> int:

@@ -31,6 +31,7 @@ from .common import (
 )
 from .network import add_network_commands
 from .recording import add_recording_commands
+from .rheology import add_rheology_command
 from .run import add_scene_commands, cmd_run, cmd_solve, cmd_validate, write_displacement
 
 __all__ = [
@@ -83,6 +84,7 @@ def build_parser() -> argparse.ArgumentParser:
     add_sweep_command(sub)
     add_recording_commands(sub)
     add_network_commands(sub)
+    add_rheology_command(sub)
     return p
 
 

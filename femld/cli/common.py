@@ -97,6 +97,7 @@ OUTPUTS: dict[str, list[tuple[str, str, str]]] = {
     "export": [("vtu", "--vtu", "dir")],
     "resume": [("out", "--out", "dir"), ("rerun", "--rerun", "file")],
     "network": [("out", "--out", "file")],
+    "rheology": [("out", "--out", "dir")],
 }
 
 

@@ -1,0 +1,115 @@
+"""Command ``femld rheology``: the viscoelastic spectrum G'(omega), G''(omega) of a network.
+
+``femld rheology SCENE --omega 1e2:1e6:9 --amplitude 1e-3 --out DIR`` imposes ``gamma(t) =
+gamma_0 sin(omega t)`` through the Lees--Edwards offset of a periodic scene (``model.periodic``)
+or through the plate of a ``model.shear`` scene, runs whole cycles after the transient and
+writes ``DIR/moduli.csv`` and ``DIR/moduli.json`` (columns ``omega, G_storage, G_loss,
+G_storage_sem, G_loss_sem, method``) and ``DIR/moduli.png`` (log-log, 1 SE error bars).
+``--method green-kubo`` (periodic, thermal scenes) takes the moduli from the equilibrium stress
+autocorrelation instead, ``--method both`` does both.  At zero temperature the drag gives G''.
+See :mod:`femld.networks.rheology` for the estimators and their errors.
+"""
+
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+
+from ..scene import Scene, SceneError
+
+__all__ = ["add_rheology_command", "cmd_rheology"]
+
+
+def cmd_rheology(args) -> int:
+    from ..networks.periodic import linear_spectrum
+    from ..networks.rheology import green_kubo_moduli, oscillatory_moduli, parse_omegas
+
+    path = Path(args.scene)
+    if not path.is_file():
+        raise SceneError(f"scene file {args.scene!r} does not exist; give a scene YAML file")
+    scene = Scene.from_yaml(path)
+    omegas = parse_omegas(args.omega)
+    for name, v, lo in (
+        ("--cycles", args.cycles, 1),
+        ("--transient", args.transient, 0),
+        ("--steps-per-cycle", args.steps_per_cycle, 8),
+    ):
+        if v < lo:
+            raise SceneError(f"{name} {v}: give an integer >= {lo}")
+    progress = None if args.quiet else (lambda m: print(m, file=sys.stderr, flush=True))
+    model = scene.compile()
+    if args.method in ("green-kubo", "both"):
+        if model.periodic is None or model.bath is None:
+            raise SceneError(
+                "--method green-kubo needs a periodic (model.periodic) thermal (model.bath) "
+                "scene; use --method oscillatory for this one"
+            )
+    table = None
+    if args.method in ("oscillatory", "both"):
+        table = oscillatory_moduli(
+            scene,
+            omegas,
+            args.amplitude,
+            cycles=args.cycles,
+            transient=args.transient,
+            steps_per_cycle=args.steps_per_cycle,
+            progress=progress,
+        )
+    if args.method in ("green-kubo", "both"):
+        gk = green_kubo_moduli(scene, omegas, every=args.every, progress=progress)
+        table = gk if table is None else table.extend(gk)
+    if model.periodic is not None and model.bath is None:
+        import numpy as np
+
+        w = np.geomspace(omegas.min(), omegas.max(), 60)
+        ex = linear_spectrum(model, w)
+        table.info["exact_zero_temperature"] = {
+            "omega": w.tolist(),
+            "G_storage": ex.real.tolist(),
+            "G_loss": ex.imag.tolist(),
+        }
+    table.info["scene"] = str(path)
+    paths = table.write(args.out, title=f"{path.name}: G', G'' (error bars: 1 SE)")
+    for w in table.info.get("warnings", []):
+        print(f"femld: warning: {w}", file=sys.stderr)
+    if not args.quiet:
+        print(f"{'omega':>12} {'G_storage':>13} {'G_loss':>13} {'sem':>10} {'sem':>10}  method")
+        for r in table.rows():
+            print(
+                f"{r['omega']:12.5g} {r['G_storage']:13.6g} {r['G_loss']:13.6g} "
+                f"{r['G_storage_sem']:10.3g} {r['G_loss_sem']:10.3g}  {r['method']}"
+            )
+        print(f"moduli: {paths['csv']}, {paths['json']}, figure {paths['png']}")
+    return 0
+
+
+def add_rheology_command(sub) -> None:
+    p = sub.add_parser(
+        "rheology",
+        help="viscoelastic moduli G'(omega), G''(omega) by oscillatory shear or Green-Kubo",
+        description=__doc__.split("\n\n")[1],
+    )
+    p.add_argument("scene", help="scene YAML (model.periodic or model.shear, material.EA)")
+    p.add_argument(
+        "--omega",
+        default="1e2:1e6:9",
+        help="angular frequencies: lo:hi:n (log-spaced) or a comma list (default 1e2:1e6:9)",
+    )
+    p.add_argument("--amplitude", type=float, default=1e-3, help="strain amplitude gamma_0")
+    p.add_argument("--out", required=True, help="output directory (moduli.csv/json/png)")
+    p.add_argument(
+        "--method",
+        choices=("oscillatory", "green-kubo", "both"),
+        default="oscillatory",
+        help="oscillatory shear (default), Green-Kubo from equilibrium fluctuations, or both",
+    )
+    p.add_argument("--cycles", type=int, default=4, help="measured cycles per frequency")
+    p.add_argument("--transient", type=int, default=2, help="cycles discarded first")
+    p.add_argument(
+        "--steps-per-cycle", type=int, default=200, help="time steps per period (default 200)"
+    )
+    p.add_argument(
+        "--every", type=int, default=1, help="Green-Kubo: sample the stress every N steps"
+    )
+    p.add_argument("--quiet", action="store_true", help="print nothing but warnings")
+    p.set_defaults(fn=cmd_rheology, command="rheology")

@@ -1,0 +1,482 @@
+r"""Viscoelastic spectrum ``G*(omega) = G' + i G''`` of a network: oscillatory shear and
+Green--Kubo.
+
+**Oscillatory shear** (:func:`oscillatory_moduli`).  The strain ``gamma(t) = gamma_0 sin(omega t)``
+is imposed through the Lees--Edwards offset of a periodic cell (``model.periodic``) or the plate
+of a ``model.shear`` scene, with :meth:`femld.model.Model.impose_strain` before every step (at
+``t_n + theta dt``, where the ``implicit`` step evaluates its forcing).  After ``transient``
+cycles the conjugate stress ``s(t)`` is projected on whole cycles,
+
+.. math::
+    G' = \frac{2}{\gamma_0 M} \sum_n s_n \sin\omega t_n ,\qquad
+    G'' = \frac{2}{\gamma_0 M} \sum_n s_n \cos\omega t_n ,
+
+(``M`` samples over ``cycles`` periods; exact orthogonality for uniformly sampled whole periods).
+The stress is the one conjugate to the imposed strain: ``s = (1/V) dU/dgamma`` at fixed
+non-affine displacement in a periodic cell (it equals the virial ``stress_xy`` at a static
+equilibrium), the paper's ``tau = F / H^2`` for the plate.  Standard errors come from the
+spread of the ensemble members' estimates (independent); zero at zero temperature, where the
+drag alone gives ``G''``.  The steady-state error of the ``implicit`` step is ``O((omega
+dt)^2)`` at ``theta = 1/2`` and ``O(omega dt)`` at ``theta = 1``; ``steps_per_cycle`` (default
+200) sets ``dt_omega = 2 pi / (omega steps_per_cycle)`` where the scene's ``dt`` allows.
+
+**Green--Kubo** (:func:`green_kubo_moduli`, periodic cells).  In the fixed-strain ensemble the
+linear response to ``gamma(t)`` follows from equilibrium fluctuations at ``gamma = 0``
+(fluctuation--dissipation),
+
+.. math::
+    G^*(\omega) = G_\infty - \frac{V}{kT} C(0) + i\omega \frac{V}{kT}
+                  \int_0^\infty C(t) e^{-i\omega t} dt ,
+
+with ``C(t) = <ds(0) ds(t)>`` the autocorrelation of the conjugate stress and ``G_infty =
+<b^T K_t b> / V`` the Born (affine, instantaneous) term.  The integral is the trapezoidal rule on
+the sampled correlation up to ``t_max``; the standard error is the spread of the members'
+estimates.  Both methods agree within their error bars on the exact sampler's dynamics
+(``tests/test_rheology.py``).
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+import math
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from ..api import build_integrator
+from ..assembly import _block_diag
+from ..integrators.base import State
+from ..model import Model, ModelError
+from ..scene import IntegratorSpec, Scene
+from ..start import initial_states
+from .periodic import strain_direction
+
+__all__ = [
+    "ModuliTable",
+    "conjugate_stress",
+    "oscillatory_moduli",
+    "green_kubo_moduli",
+    "parse_omegas",
+    "COLUMNS",
+]
+
+COLUMNS = ("omega", "G_storage", "G_loss", "G_storage_sem", "G_loss_sem", "method")
+
+
+@dataclass
+class ModuliTable:
+    """One row per (frequency, method): ``omega`` [rad / time], moduli and their standard
+    errors [stress], ``method`` (``oscillatory`` or ``green-kubo``); ``info`` holds the run
+    settings and warnings written to ``moduli.json``."""
+
+    omega: list[float] = field(default_factory=list)
+    G_storage: list[float] = field(default_factory=list)
+    G_loss: list[float] = field(default_factory=list)
+    G_storage_sem: list[float] = field(default_factory=list)
+    G_loss_sem: list[float] = field(default_factory=list)
+    method: list[str] = field(default_factory=list)
+    info: dict = field(default_factory=dict)
+
+    def add(self, omega, Gp, Gpp, Gp_sem, Gpp_sem, method) -> None:
+        self.omega.append(float(omega))
+        self.G_storage.append(float(Gp))
+        self.G_loss.append(float(Gpp))
+        self.G_storage_sem.append(float(Gp_sem))
+        self.G_loss_sem.append(float(Gpp_sem))
+        self.method.append(str(method))
+
+    def extend(self, other: ModuliTable) -> ModuliTable:
+        for k in COLUMNS:
+            getattr(self, k).extend(getattr(other, k))
+        self.info.update(other.info)
+        return self
+
+    def rows(self, method: str | None = None) -> list[dict]:
+        out = [
+            dict(zip(COLUMNS, r, strict=True))
+            for r in zip(*(getattr(self, k) for k in COLUMNS), strict=True)
+        ]
+        return [r for r in out if method is None or r["method"] == method]
+
+    def write(self, out: str | Path, title: str = "") -> dict[str, Path]:
+        """Write ``moduli.csv``, ``moduli.json`` and ``moduli.png`` into directory ``out``."""
+        out = Path(out)
+        out.mkdir(parents=True, exist_ok=True)
+        paths = {"csv": out / "moduli.csv", "json": out / "moduli.json", "png": out / "moduli.png"}
+        with open(paths["csv"], "w", newline="") as fh:
+            w = csv.writer(fh)
+            w.writerow(COLUMNS)
+            for r in self.rows():
+                w.writerow([f"{r[k]:.10g}" if k != "method" else r[k] for k in COLUMNS])
+        paths["json"].write_text(
+            json.dumps({"columns": list(COLUMNS), "rows": self.rows(), **self.info}, indent=2)
+            + "\n"
+        )
+        self.plot(paths["png"], title)
+        return paths
+
+    def plot(self, path: str | Path, title: str = "") -> Path:
+        import matplotlib
+
+        matplotlib.use("Agg")
+        import matplotlib.pyplot as plt
+
+        fig, ax = plt.subplots(figsize=(6.4, 4.6))
+        styles = {"oscillatory": ("o", "-"), "green-kubo": ("s", "--")}
+        for meth in dict.fromkeys(self.method):
+            rows = self.rows(meth)
+            w = np.array([r["omega"] for r in rows])
+            mk, ls = styles.get(meth, ("^", ":"))
+            for key, sem, col, name in (
+                ("G_storage", "G_storage_sem", "C0", "G'"),
+                ("G_loss", "G_loss_sem", "C3", "G''"),
+            ):
+                y = np.array([r[key] for r in rows])
+                e = np.array([r[sem] for r in rows])
+                pos = y > 0
+                ax.errorbar(
+                    w[pos],
+                    y[pos],
+                    yerr=e[pos],
+                    marker=mk,
+                    ls=ls,
+                    color=col,
+                    capsize=3,
+                    mfc="white" if meth == "green-kubo" else col,
+                    label=f"{name} ({meth})",
+                )
+        exact = self.info.get("exact_zero_temperature")
+        if exact:
+            ax.plot(
+                exact["omega"], exact["G_storage"], color="0.5", lw=0.8, label="G' exact (T = 0)"
+            )
+            ax.plot(
+                exact["omega"],
+                exact["G_loss"],
+                color="0.5",
+                lw=0.8,
+                ls=":",
+                label="G'' exact (T = 0)",
+            )
+        ax.set_xscale("log")
+        ax.set_yscale("log")
+        ax.set_xlabel(r"$\omega$ [rad / time unit]")
+        ax.set_ylabel(f"G', G'' [{self.info.get('stress_unit', 'stress')}]")
+        ax.set_title(title or "viscoelastic moduli (error bars: 1 standard error)", fontsize=9)
+        ax.legend(fontsize=7)
+        fig.tight_layout()
+        fig.savefig(path, dpi=130)
+        plt.close(fig)
+        return Path(path)
+
+
+def parse_omegas(text: str) -> np.ndarray:
+    """``lo:hi:n`` (n log-spaced values) or a comma list; refuses non-positive values."""
+    try:
+        if ":" in text:
+            lo, hi, n = text.split(":")
+            lo, hi, n = float(lo), float(hi), int(n)
+            if n < 1 or not (0 < lo <= hi) or not math.isfinite(hi):
+                raise ValueError
+            w = np.geomspace(lo, hi, n)
+        else:
+            w = np.array([float(v) for v in text.split(",")])
+    except ValueError:
+        raise ValueError(
+            f"--omega {text!r}: give lo:hi:n (n log-spaced angular frequencies, 0 < lo <= hi) "
+            "or a comma-separated list of positive values, e.g. 1e2:1e6:9"
+        ) from None
+    if not np.all(np.isfinite(w) & (w > 0)):
+        raise ValueError(f"--omega {text!r}: every angular frequency must be positive and finite")
+    return w
+
+
+# -- the stress conjugate to the imposed strain ----------------------------------------------------
+def conjugate_stress(model: Model) -> tuple[Callable[[np.ndarray], np.ndarray], float, str]:
+    """``s(q)`` (B,) conjugate to the imposed strain, its volume ``V`` and unit label.
+
+    Periodic cell: ``s = (1/V) dU/dgamma`` at fixed non-affine displacement, ``V`` the cell
+    area or volume.  Plate (``model.shear``): ``tau = F / H^2`` (the paper's convention),
+    ``dU/dgamma = F H``, so ``V = H^3``.
+    """
+    if model.periodic is not None:
+        b = strain_direction(model)
+        V = model.periodic.volume
+
+        def s(q):
+            fe = model.elements.internal_force(model.element_dofs(model.full(q)))
+            return fe.reshape(len(q), -1) @ b / V
+
+        unit = "energy / area" if model.dimension == 2 else "energy / volume"
+        return s, V, unit
+    if model.shear is not None:
+        from ..observables import plate_force
+
+        H = model.shear.height
+
+        def s(q):
+            return plate_force(model, model.full(q)) / H**2
+
+        return s, H**3, "force / length^2 (tau = F / H^2)"
+    raise ModelError(
+        "rheology needs an imposed strain: give model.periodic: {box: [...]} (Lees-Edwards) "
+        "or model.shear: {gamma: 0} (the plate)"
+    )
+
+
+def _integrator_spec(scene: Scene, for_what: str) -> IntegratorSpec:
+    spec = scene.integrator
+    if spec is None:
+        raise ModelError(
+            f"{for_what} needs an integrator section with the time step, e.g. `integrator: "
+            "{type: implicit, dt: 1.0e-5, theta: 0.5}`"
+        )
+    return spec
+
+
+def _check_model(model: Model) -> None:
+    if model.linear:
+        raise ModelError(
+            "rheology needs an extensible network (material.EA): the linear path has no "
+            "imposed strain"
+        )
+
+
+def oscillatory_moduli(
+    scene: Scene,
+    omegas: Sequence[float],
+    amplitude: float = 1e-3,
+    *,
+    cycles: int = 4,
+    transient: int = 2,
+    steps_per_cycle: int = 200,
+    progress: Callable[[str], None] | None = None,
+) -> ModuliTable:
+    """G', G'' from imposed ``gamma_0 sin(omega t)`` (see the module docstring).
+
+    ``scene.integrator`` must be ``implicit`` (a driven protocol has no stationary distribution
+    for a Metropolis test to target); its ``dt`` is the finest step used: each frequency runs
+    ``N = min(steps_per_cycle, floor(2 pi / (omega dt)))`` steps per cycle of ``dt_omega = 2 pi
+    / (omega N)`` (implicit steps are stable at any size; the steady response error is set by
+    ``omega dt_omega = 2 pi / N``).  ``omega > pi / dt`` (beyond the Nyquist limit of ``dt``)
+    is refused; fewer than 16 steps per cycle is warned about.  ``scene.run`` gives the
+    ensemble size and seed (default 1 member, seed 0).
+    """
+    spec = _integrator_spec(scene, "oscillatory shear")
+    if spec.type != "implicit":
+        raise ModelError(
+            f"oscillatory shear runs the implicit integrator (the scene has {spec.type!r}): a "
+            "driven protocol has no stationary distribution for a Metropolis test, and the "
+            "explicit step would need dt below the stiff modes; set integrator.type: implicit"
+        )
+    if not (amplitude > 0 and math.isfinite(amplitude)):
+        raise ModelError(f"--amplitude {amplitude}: give a positive strain amplitude, e.g. 1e-3")
+    if cycles < 1 or transient < 0 or steps_per_cycle < 8:
+        raise ModelError("cycles >= 1, transient >= 0 and steps_per_cycle >= 8 are needed")
+    omegas = np.asarray(omegas, float)
+    nyq = math.pi / spec.dt
+    if np.any(omegas > nyq):
+        raise ModelError(
+            f"omega = {omegas.max():.4g} lies beyond the Nyquist limit pi / dt = {nyq:.4g} of "
+            f"integrator.dt = {spec.dt:g}: a step cannot resolve that oscillation; lower the "
+            "largest --omega or the time step"
+        )
+    theta = float(spec.options.get("theta", 0.5))
+    run = scene.run
+    B = 1 if run is None else int(run.ensemble)
+    seed = 0 if run is None else int(run.seed)
+    table = ModuliTable()
+    warns = []
+    for k, w in enumerate(omegas):
+        model = scene.compile()
+        _check_model(model)
+        s_of, V, unit = conjugate_stress(model)
+        g_start = model.imposed_strain
+        # steps_per_cycle steps per period, but no step finer than the scene's dt
+        N = max(2, min(int(steps_per_cycle), math.floor(2 * math.pi / (w * spec.dt))))
+        if N < 16:
+            warns.append(f"omega = {w:.4g}: only {N} steps per cycle at dt = {spec.dt:g}")
+        dt = 2 * math.pi / (w * N)
+        integ = build_integrator(model, spec.model_copy(update={"dt": dt}))
+        q0 = None
+        if run is not None and model.bath is not None:
+            q0 = initial_states(model, run.model_copy(update={"ensemble": B}))
+        st = State.initial(model, B, seed + k, q0=q0)
+        n_meas = cycles * N
+        s = np.empty((n_meas, B))
+        tt = np.empty(n_meas)
+        n_total = (transient + cycles) * N
+        for n in range(n_total):
+            model.impose_strain(g_start + amplitude * math.sin(w * (n + theta) * dt))
+            st = integ.step(st)
+            if n + 1 > transient * N:
+                t = (n + 1) * dt
+                model.impose_strain(g_start + amplitude * math.sin(w * t))
+                j = n + 1 - transient * N - 1
+                s[j] = s_of(st.q)
+                tt[j] = t
+            if not np.all(np.isfinite(st.q)):
+                raise RuntimeError(
+                    f"oscillatory shear at omega = {w:.4g}: the state went non-finite at step "
+                    f"{n + 1} (t = {(n + 1) * dt:.4g}); lower integrator.dt"
+                )
+        # per member and cycle, then the spread of the members
+        sn, cs = np.sin(w * tt), np.cos(w * tt)
+        per = s.reshape(cycles, N, B)
+        Gp_c = 2.0 / (amplitude * N) * np.einsum("cnb,cn->cb", per, sn.reshape(cycles, N))
+        Gpp_c = 2.0 / (amplitude * N) * np.einsum("cnb,cn->cb", per, cs.reshape(cycles, N))
+        Gp_m, Gpp_m = Gp_c.mean(0), Gpp_c.mean(0)
+        thermal = model.bath is not None
+        if thermal and B >= 2:
+            se = (Gp_m.std(ddof=1) / math.sqrt(B), Gpp_m.std(ddof=1) / math.sqrt(B))
+        elif thermal and cycles >= 2:
+            se = (Gp_c.std(ddof=1) / math.sqrt(cycles), Gpp_c.std(ddof=1) / math.sqrt(cycles))
+            warns.append(f"omega = {w:.4g}: one member; the error bar is from {cycles} cycles")
+        else:
+            se = (0.0, 0.0)
+        table.add(w, Gp_m.mean(), Gpp_m.mean(), se[0], se[1], "oscillatory")
+        if progress:
+            progress(
+                f"omega = {w:.4g}: G' = {Gp_m.mean():.5g}, G'' = {Gpp_m.mean():.5g} "
+                f"({N} steps/cycle, {transient}+{cycles} cycles, {B} member(s))"
+            )
+    table.info.update(
+        {
+            "amplitude": amplitude,
+            "cycles": cycles,
+            "transient": transient,
+            "steps_per_cycle": steps_per_cycle,
+            "ensemble": B,
+            "stress_unit": unit,
+            "warnings": warns,
+        }
+    )
+    return table
+
+
+def _born(model: Model, q: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """``d^2 U_eff / d gamma^2`` at fixed slow DOFs (B,): ``b^T K_t b``, less the relaxation
+    of the drag-free (fast) DOFs, ``c_F^T K_FF^-1 c_F`` with ``c = G^T K_t b``."""
+    import scipy.sparse.linalg as spla
+
+    Ke = model.elements.tangent_stiffness(model.element_dofs(model.full(q)))
+    be = b.reshape(model.n_elements, -1)
+    out = np.einsum("ei,beij,ej->b", be, Ke, be)
+    F = model.fast_axial
+    if not len(F):
+        return out
+    G = model.element_gather
+    for k in range(len(q)):
+        Kb = _block_diag(Ke[k])
+        c = np.asarray(G.T @ (Kb @ b))[F]
+        KFF = (G.T @ Kb @ G).tocsc()[F][:, F]
+        out[k] -= c @ spla.spsolve(KFF.tocsc(), c)
+    return out
+
+
+def green_kubo_moduli(
+    scene: Scene,
+    omegas: Sequence[float],
+    *,
+    t_run: float | None = None,
+    t_max: float | None = None,
+    every: int = 1,
+    progress: Callable[[str], None] | None = None,
+) -> ModuliTable:
+    """G', G'' from the equilibrium stress autocorrelation at ``gamma = 0`` (periodic cells;
+    see the module docstring).  Runs ``scene.run.ensemble`` members for ``t_run`` (default
+    ``scene.run.t_end``) from the equilibrium start, sampling every ``every`` steps; the
+    correlation is integrated up to ``t_max`` (default a quarter of the run)."""
+    spec = _integrator_spec(scene, "Green-Kubo")
+    model = scene.compile()
+    _check_model(model)
+    if model.periodic is None:
+        raise ModelError(
+            "Green-Kubo moduli need a periodic cell (model.periodic): the plate protocol's "
+            "fixed-strain ensemble has edge terms; use the oscillatory method there"
+        )
+    if model.bath is None:
+        raise ModelError(
+            "Green-Kubo moduli come from thermal fluctuations; add model.bath (or use the "
+            "oscillatory method, which works at zero temperature)"
+        )
+    if model.imposed_strain != 0.0:
+        raise ModelError("Green-Kubo moduli are taken about gamma = 0; set periodic.gamma: 0")
+    run = scene.run
+    if run is None and t_run is None:
+        raise ModelError("Green-Kubo needs run.t_end (or t_run) and run.ensemble")
+    B = 1 if run is None else int(run.ensemble)
+    if B < 2:
+        raise ModelError("Green-Kubo needs run.ensemble >= 2 members for its error bars")
+    seed = 0 if run is None else int(run.seed)
+    T = float(t_run if t_run is not None else run.t_end)
+    dt = spec.dt
+    n_steps = int(round(T / dt))
+    n_samp = n_steps // every
+    if n_samp < 64:
+        raise ModelError(
+            f"Green-Kubo: {n_samp} samples are too few; run longer or sample more often"
+        )
+    tau = every * dt
+    nyq = math.pi / tau
+    omegas = np.asarray(omegas, float)
+    if np.any(omegas > nyq):
+        raise ModelError(
+            f"omega = {omegas.max():.4g} lies beyond the Nyquist limit pi / (every dt) = "
+            f"{nyq:.4g} of the sampling; lower the largest --omega or sample more often"
+        )
+    s_of, V, unit = conjugate_stress(model)
+    kT = model.bath.kT
+    b = strain_direction(model)
+    integ = build_integrator(model, spec)
+    q0 = initial_states(model, run) if run is not None else None
+    st = State.initial(model, B, seed, q0=q0)
+    s = np.empty((n_samp, B))
+    born = np.zeros(B)
+    for i in range(n_samp):
+        st = integ.advance(st, every)
+        s[i] = s_of(st.q)
+        born += _born(model, st.q, b) / V
+        if not np.all(np.isfinite(st.q)):
+            raise RuntimeError(f"Green-Kubo run went non-finite at sample {i + 1}")
+        if progress and (i + 1) % max(1, n_samp // 10) == 0:
+            progress(f"green-kubo: {i + 1}/{n_samp} samples")
+    born /= n_samp
+    ds = s - s.mean(axis=0)
+    # per-member autocorrelation by FFT (zero-padded: no wrap-around)
+    nfft = 1 << (2 * n_samp - 1).bit_length()
+    F = np.fft.rfft(ds, n=nfft, axis=0)
+    acf = (
+        np.fft.irfft(F * np.conj(F), n=nfft, axis=0)[:n_samp]
+        / (n_samp - np.arange(n_samp))[:, None]
+    )
+    tmax = T / 4 if t_max is None else float(t_max)
+    m = min(n_samp - 1, max(2, int(round(tmax / tau))))
+    lags = np.arange(m + 1) * tau
+    wts = np.full(m + 1, tau)
+    wts[0] = wts[-1] = 0.5 * tau
+    table = ModuliTable()
+    for w in omegas:
+        ker = np.exp(-1j * w * lags) * wts
+        Gs = born - (V / kT) * acf[0] + 1j * w * (V / kT) * (ker @ acf[: m + 1])
+        # the members' estimates are independent: their spread gives the error
+        se_r = Gs.real.std(ddof=1) / math.sqrt(B)
+        se_i = Gs.imag.std(ddof=1) / math.sqrt(B)
+        table.add(w, Gs.real.mean(), Gs.imag.mean(), se_r, se_i, "green-kubo")
+    table.info.update(
+        {
+            "green_kubo": {
+                "t_run": T,
+                "t_max": m * tau,
+                "sample_interval": tau,
+                "ensemble": B,
+                "born_term": float(born.mean()),
+                "stress_variance_term": float((V / kT) * acf[0].mean()),
+            },
+            "stress_unit": unit,
+        }
+    )
+    return table
