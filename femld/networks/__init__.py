@@ -19,6 +19,14 @@ from .draw import draw_network, node_layout
 from .lattice import triangular_lattice, triangular_lattice_modulus
 from .mikado import NetworkStats, from_lines, mikado, network_stats
 from .paper import paper_network, paper_scene
+from .random3d import (
+    Generation3D,
+    NetworkStats3D,
+    draw_network_3d,
+    from_lines_3d,
+    network_stats_3d,
+    random_network_3d,
+)
 from .shear import (
     ShearTable,
     athermal_response,
@@ -45,4 +53,10 @@ __all__ = [
     "strain_sweep",
     "regime_transitions",
     "ShearTable",
+    "random_network_3d",
+    "from_lines_3d",
+    "Generation3D",
+    "network_stats_3d",
+    "NetworkStats3D",
+    "draw_network_3d",
 ]
