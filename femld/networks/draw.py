@@ -3,7 +3,9 @@
 :func:`draw_network` draws from the spec geometry (polyline vertices and element counts), so a
 network without supports, which cannot be compiled, can be drawn too.  A displacement field
 ``x`` is indexed by the node numbering of the compiled :class:`~femld.model.Model`, which
-:func:`node_layout` reproduces.
+:func:`node_layout` reproduces.  A periodic network (``model.periodic``) is drawn with its cell
+outline, its filaments unwrapped as the spec gives them, or wrapped into the cell
+(``wrap=True``).
 """
 
 from __future__ import annotations
@@ -75,6 +77,7 @@ def draw_network(
     linewidth: float = 1.0,
     crosslink_size: float = 6.0,
     box: tuple[float, ...] | None = None,
+    wrap: bool = False,
 ):
     """Draw a network (optionally deformed) with its crosslinks and boundary conditions.
 
@@ -104,6 +107,19 @@ def draw_network(
     box : (W, H) or (x_min, y_min, x_max, y_max), optional
         The network's box [length].  When given, it is drawn as a dotted outline and the
         shear walls span its width; otherwise they span the nodes.
+    wrap : bool
+        Periodic networks only.  False (default): every filament is drawn unwrapped, as the
+        spec gives it, so filaments reach past the cell, which is drawn as a dashed outline.
+        True: every element is moved into the cell by lattice vectors (Lees--Edwards images
+        across y shifted by ``gamma Ly`` along x when ``x`` is drawn) and the drawing is
+        clipped to the cell, so that the cell shows one tile of the infinite network.
+
+    Notes
+    -----
+    In a periodic cell the displacement of a node's image is the node's displacement plus the
+    Lees--Edwards offset ``gamma n_y Ly e_x`` (``gamma = spec.periodic.gamma``, the strain of
+    the model that gave ``x``); the drawing adds it (times ``scale``) to the unwrapped
+    filaments.
 
     Returns
     -------
@@ -121,6 +137,22 @@ def draw_network(
         _, ax = plt.subplots()
     from matplotlib.collections import LineCollection
 
+    if spec.periodic is not None and len(spec.periodic.box) == 2:
+        return _draw_periodic(
+            spec,
+            ax,
+            X,
+            nodes,
+            x,
+            scale=scale,
+            show_crosslinks=show_crosslinks,
+            show_supports=show_supports,
+            show_reference=show_reference,
+            color=color,
+            linewidth=linewidth,
+            crosslink_size=crosslink_size,
+            wrap=wrap,
+        )
     X2 = X[:, :2]
     disp = np.zeros_like(X2)
     if x is not None:
@@ -180,6 +212,116 @@ def draw_network(
     ax.set_aspect("equal")
     ax.autoscale_view()
     return ax
+
+
+def _displacements(x, n: int) -> np.ndarray | None:
+    """``x`` as an (n, >= 2) array of node displacements, checked."""
+    if x is None:
+        return None
+    xa = np.asarray(x, float)
+    if xa.ndim == 1:
+        if xa.size % n:
+            raise ValueError(f"x has {xa.size} entries, not a multiple of the {n} nodes")
+        xa = xa.reshape(n, -1)
+    if xa.shape[0] != n or xa.shape[1] < 2:
+        raise ValueError(f"x has shape {xa.shape}; need (n_nodes = {n}, >= 2) displacements")
+    return xa
+
+
+def _draw_periodic(
+    spec,
+    ax,
+    X,
+    nodes,
+    x,
+    *,
+    scale,
+    show_crosslinks,
+    show_supports,
+    show_reference,
+    color,
+    linewidth,
+    crosslink_size,
+    wrap,
+):
+    """:func:`draw_network` for a 2D periodic cell (unwrapped, or wrapped with ``wrap``)."""
+    from matplotlib.collections import LineCollection
+    from matplotlib.patches import Rectangle
+
+    pc = spec.periodic
+    L = np.asarray(pc.lengths, float)
+    o = np.asarray(pc.origin_point, float)
+    X2 = X[:, :2]
+    xa = _displacements(x, len(X))
+    le = 0.0 if xa is None else float(pc.gamma) * L[1] * scale  # drawn image offset
+    ref, cur = [], []  # unwrapped node positions of every filament: reference, drawn
+    for fil, v in zip(spec.filaments, nodes, strict=True):
+        Xf = mesh_nodes(fil)[:, :2]
+        ref.append(Xf)
+        if xa is None:
+            cur.append(Xf)
+        else:  # an image sees its node's displacement plus the Lees-Edwards offset
+            n_y = np.rint((Xf[:, 1] - X2[v, 1]) / L[1])
+            cur.append(Xf + scale * xa[v, :2] + np.outer(n_y, [le, 0.0]))
+    cell = Rectangle(o, L[0], L[1], fill=False, linestyle="--", edgecolor="0.4", zorder=0)
+    ax.add_patch(cell)
+    if show_reference is None:
+        show_reference = x is not None
+    by_id = {f.id: k for k, f in enumerate(spec.filaments)}
+    # a dot at every welded vertex of every filament (the images of one junction included)
+    xl = [(by_id[f], at) for c in spec.crosslinks for f, at in c.nodes]
+    xl = [(k, _index(at, len(nodes[k]))) for k, at in xl]
+
+    def layer(polys, offset, colors, z):
+        if wrap:
+            seg = np.concatenate([np.stack([p[:-1], p[1:]], axis=1) for p in polys])
+            seg = seg - _cell_shift(seg.mean(axis=1), o, L, offset)[:, None, :]
+            # elements are shorter than half the cell, so the neighbouring tiles cover it;
+            # the Lees-Edwards offset of a row is reduced to within half a cell
+            copies = []
+            for j in (-1, 0, 1):
+                base = j * offset - L[0] * np.rint(j * offset / L[0])
+                copies += [seg + np.array([i * L[0] + base, j * L[1]]) for i in (-1, 0, 1)]
+            lc = LineCollection(np.concatenate(copies), colors=colors, linewidths=linewidth)
+            lc.set_clip_path(cell)
+        else:
+            lc = LineCollection(polys, colors=colors, linewidths=linewidth)
+        lc.set_zorder(z)
+        ax.add_collection(lc)
+
+    if show_reference:
+        layer(ref, 0.0, "0.8", 1)
+    layer(cur, le, color, 2)
+    if show_crosslinks and xl:
+        pts = np.asarray([cur[k][j] for k, j in xl])
+        if wrap:
+            pts = pts - _cell_shift(pts, o, L, le)
+        ax.scatter(pts[:, 0], pts[:, 1], s=crosslink_size, c="k", zorder=3, linewidths=0)
+    if show_supports:
+        marker = {"clamp": "s", "hinge": "^", "prescribed": "D"}
+        for sup in spec.supports:
+            k = by_id[sup.filament]
+            p = cur[k][_index(sup.at, len(nodes[k]))]
+            if wrap:
+                p = p - _cell_shift(p[None], o, L, le)[0]
+            ax.plot(*p, marker=marker[sup.type], color="k", ms=5, mfc="w", zorder=4)
+    ax.set_aspect("equal")
+    if wrap:
+        pad = 0.02 * L.max()
+        ax.set_xlim(o[0] - pad, o[0] + L[0] + pad)
+        ax.set_ylim(o[1] - pad, o[1] + L[1] + pad)
+    else:
+        ax.autoscale_view()
+    return ax
+
+
+def _cell_shift(p: np.ndarray, origin, L, offset: float) -> np.ndarray:
+    """Lattice translation (n, 2) that moves points ``p`` into the cell; images across y are
+    offset by ``offset`` along x (Lees--Edwards)."""
+    j = np.floor((p[:, 1] - origin[1]) / L[1])
+    px = p[:, 0] - j * offset
+    i = np.floor((px - origin[0]) / L[0])
+    return np.stack([i * L[0] + j * offset, j * L[1]], axis=1)
 
 
 def _draw_shear(ax, shear, X, disp, bounds) -> None:
