@@ -436,15 +436,21 @@ def green_kubo_moduli(
     st = State.initial(model, B, seed, q0=q0)
     s = np.empty((n_samp, B))
     born = np.zeros(B)
+    # the Born term is a plain average: 256 evenly spaced samples give it to far below the
+    # error of the correlation integral, at a fraction of the cost of one per sample
+    born_every = max(1, n_samp // 256)
+    n_born = 0
     for i in range(n_samp):
         st = integ.advance(st, every)
         s[i] = s_of(st.q)
-        born += _born(model, st.q, b) / V
+        if i % born_every == 0:
+            born += _born(model, st.q, b) / V
+            n_born += 1
         if not np.all(np.isfinite(st.q)):
             raise RuntimeError(f"Green-Kubo run went non-finite at sample {i + 1}")
         if progress and (i + 1) % max(1, n_samp // 10) == 0:
             progress(f"green-kubo: {i + 1}/{n_samp} samples")
-    born /= n_samp
+    born /= n_born
     ds = s - s.mean(axis=0)
     # per-member autocorrelation by FFT (zero-padded: no wrap-around)
     nfft = 1 << (2 * n_samp - 1).bit_length()
