@@ -62,6 +62,42 @@ def test_closest_points_match_a_brute_force_search():
     assert np.all((0 <= s) & (s <= 1) & (0 <= t) & (t <= 1))
 
 
+def test_periodic_candidate_search_finds_every_close_approach():
+    """The KD-tree search misses no pair (periodic images included) that a brute-force check
+    of every pair against its 27 nearest images finds; filaments of length 1 in a cell of 1.5
+    approach several images of one another, and a longer one its own."""
+    from femld.networks.random3d import _candidates
+
+    rng = np.random.default_rng(3)
+    n, box, cut = 80, np.full(3, 1.5), 0.08
+    c = rng.random((n, 3)) * box
+    d = rng.standard_normal((n, 3))
+    d /= np.linalg.norm(d, axis=1)[:, None]
+    a, b = c - 0.5 * d, c + 0.5 * d
+    # one filament of length 2 nearly along x passes 0.037 from its own image
+    a[0], b[0] = (0.1, 0.7, 0.7), (2.1, 0.75, 0.7)
+    found = {tuple(r) for r in _candidates(a, b, np.zeros(3), box, cut, np.ones(n, bool))}
+    shifts = np.array([[x, y, z] for x in (-1, 0, 1) for y in (-1, 0, 1) for z in (-1, 0, 1)])
+    i, j, k = np.meshgrid(np.arange(n), np.arange(n), np.arange(27), indexing="ij")
+    i, j, k = i.ravel(), j.ravel(), k.ravel()
+    sh = shifts[k]
+    keep = (i < j) | (
+        (i == j)
+        & (
+            (sh[:, 0] > 0)
+            | ((sh[:, 0] == 0) & (sh[:, 1] > 0))
+            | ((sh[:, 0] == 0) & (sh[:, 1] == 0) & (sh[:, 2] > 0))
+        )
+    )
+    i, j, sh = i[keep], j[keep], sh[keep]
+    _, _, dist = closest_points(a[i], b[i], a[j] - sh * box, b[j] - sh * box)
+    close = dist < cut
+    rows = np.column_stack([i[close], j[close], sh[close]])
+    brute = {tuple(int(v) for v in r) for r in rows}
+    assert len(brute) > 100 and (0, 0, 1, 0, 0) in brute
+    assert brute <= found
+
+
 def test_same_seed_gives_the_same_spec_and_another_seed_another():
     a = random_network_3d(crosslink="rigid", **SMALL)
     b = random_network_3d(crosslink="rigid", **SMALL)
@@ -122,7 +158,7 @@ def test_welded_vertices_stay_near_the_drawn_lines_and_segments_are_not_degenera
         off = (p - a) - np.outer((p - a) @ t, t)
         # a vertex moves by half a capture distance, or more when it joins a junction
         assert np.linalg.norm(off, axis=1).max() <= 1.5 * CAPTURE + min_seg
-        assert np.min(f.segment_lengths()) >= min_seg / 2
+        assert np.min(f.segment_lengths()) >= min_seg
         el = np.divide(f.segment_lengths(), f.segment_counts())
         assert el.max() <= h + 1e-12
         assert np.all(np.diff((p - a) @ t) > 0)  # vertices keep their order along the line
@@ -171,8 +207,31 @@ def test_bad_arguments_are_refused():
         random_network_3d(box=(1.0, 2.0))
 
 
-def test_long_polydisperse_filaments_and_self_images():
-    """Filaments longer than half the cell meet their own images; the network still compiles."""
+@pytest.mark.parametrize("kind", ["rigid", "spring"])
+def test_a_filament_longer_than_the_cell_is_crosslinked_to_its_own_image(kind):
+    line = ((0.1, 0.7, 0.7), (2.1, 0.75, 0.7))  # 0.037 from its image one cell along x
+    spec, rep = from_lines_3d(
+        [line],
+        box=1.5,
+        capture_distance=0.08,
+        crosslink=kind,
+        element_size=0.3,
+        percolating_only=False,
+        report=True,
+    )
+    assert rep.n_contacts == rep.n_crosslinks == 1 and rep.n_percolating == 0
+    (c,) = spec.crosslinks
+    (fa, na), (fb, nb) = c.nodes
+    assert fa == fb == "f0" and na != nb
+    d = nearest_image(_node_position(spec, fb, nb) - _node_position(spec, fa, na), 1.5)
+    if kind == "rigid":
+        assert np.linalg.norm(d) < 1e-12
+    else:
+        assert 0 < np.linalg.norm(d) <= 0.08
+
+
+def test_long_polydisperse_filaments_compile():
+    """Exponentially distributed lengths, some longer than the cell."""
     spec, rep = random_network_3d(
         density=8.0,
         box=2.0,
@@ -253,6 +312,19 @@ def test_stats_of_a_generated_network_are_consistent(welded):
 
 
 # -- drawing and speed -------------------------------------------------------------------------
+@pytest.mark.parametrize("kind", ["rigid", "spring"])
+def test_drawing_layout_numbers_nodes_as_the_model(kind, welded, sprung):
+    from femld.networks.random3d import _canonical_node_positions, _layout
+
+    spec = (welded if kind == "rigid" else sprung)[0]
+    m = Model.from_spec(spec)
+    Xs, nodes, n_nodes = _layout(spec)
+    assert n_nodes == len(m.X)
+    for v, fm in zip(nodes, m.filaments, strict=True):
+        assert np.array_equal(v, fm.nodes)
+    np.testing.assert_array_equal(_canonical_node_positions(Xs, nodes, n_nodes), m.X)
+
+
 def test_draw_network_3d(tmp_path, welded, sprung):
     import matplotlib
 

@@ -27,8 +27,10 @@ Pipeline
    (uniform on the sphere), then the lengths, from ``numpy.random.default_rng(seed)`` in that
    order.  Filaments are not clipped: they are given unwrapped and may extend past the cell.
 2. **Close approaches**: every filament is sampled at points at most ``a = max(2 d_c,
-   L / 50)`` apart (``d_c``: the capture distance).  Two segments whose closest points are
-   nearer than ``d_c`` have sample points nearer than ``a + d_c``, so a periodic KD-tree
+   L / 50)`` apart (``d_c``: the capture distance; ``a`` is capped so that ``a + d_c`` stays
+   below half the cell).  Filaments shorter than ``min_segment`` take no part.  Two segments
+   whose closest points are nearer than ``d_c`` have sample points nearer than ``a + d_c``
+   (half a spacing on each filament), so a periodic KD-tree
    (:class:`scipy.spatial.cKDTree` with ``boxsize``) over the sample points yields every
    candidate pair of filaments together with the image vector ``n`` of the second one.  The
    exact closest points of the candidates are then computed, vectorised (clamped
@@ -46,16 +48,19 @@ Pipeline
      ``1e-9`` times the cell (a spring needs a direction), or the two vertices are already
      joined.  A vertex may carry several springs.
    * ``crosslink="rigid"``: both contact points move to their midpoint (the filaments become
-     slightly kinked polylines, each vertex moving by at most about ``d_c / 2``) and a rigid
-     crosslink welds the two vertices, whose positions then coincide modulo the cell.  When
-     one filament's vertex already belongs to a crosslink, the other filament joins that
-     crosslink at its position (a junction of three or more filaments); when both do, and it
-     is not the same crosslink, the contact is skipped (merging two junctions would move
-     vertices that are already placed).  A contact is also skipped when the new vertex would
-     land within ``min_segment`` of another vertex after the move.
+     slightly kinked polylines, each vertex moving by ``d / 2 <= d_c / 2``) and a rigid
+     crosslink welds the two vertices, whose positions then coincide modulo the cell.  A
+     snapped filament end moves with its vertex.  When one filament's vertex already belongs
+     to a crosslink, the other filament joins that crosslink at its position (a junction of
+     three or more filaments; the joining vertex moves by up to about ``1.5 d_c +
+     min_segment``); when both do, the contact is skipped (it is the same crosslink, or
+     merging two placed junctions would move vertices of other filaments again).  A contact
+     is also skipped when a vertex would land, after the move, within ``min_segment`` (in
+     projection on the filament's line) of another vertex of its filament, or beyond an end.
 
-   Every filament vertex keeps its arc-length order; the shortest segment is at least about
-   ``min_segment`` long.
+   Each vertex's arc position is the projection of its point on the filament's original
+   line, and vertices are at least ``min_segment`` apart in it: the vertices keep their order
+   and no polyline segment is shorter than ``min_segment``.
 4. **Percolation**: the crosslinks make a graph of filaments whose edges carry image
    vectors.  Walking a spanning tree of each connected cluster gives every filament an image
    offset; an edge that closes a cycle with a nonzero net offset shows that the cluster is
@@ -712,8 +717,9 @@ def _as_cell(box, origin) -> tuple[np.ndarray, np.ndarray]:
     return o, b
 
 
-def _candidates(a, b, lo, size, cut):
-    """Filament pairs ``(i, j, n)`` whose closest distance may be below ``cut``.
+def _candidates(a, b, lo, size, cut, usable):
+    """Filament pairs ``(i, j, n)`` whose closest distance may be below ``cut``; only
+    filaments flagged ``usable`` take part.
 
     ``n`` is the image vector: filament ``j`` shifted by ``-n L`` passes near filament ``i``.
     Rows are unique, with ``i < j``, or ``i == j`` and ``n`` lexicographically positive
@@ -722,7 +728,9 @@ def _candidates(a, b, lo, size, cut):
     from scipy.spatial import cKDTree
 
     ln = np.linalg.norm(b - a, axis=1)
-    spacing = max(2.0 * cut, float(ln.mean()) / 50.0)
+    # the search radius spacing + cut stays below half the cell, so that the nearest image
+    # of two sample points is the one that matters (cut < L / 4 is checked by the caller)
+    spacing = min(max(2.0 * cut, float(ln.mean()) / 50.0), 0.45 * float(size.min()) - cut)
     counts = np.maximum(1, np.ceil(ln / spacing).astype(np.int64)) + 1
     owner = np.repeat(np.arange(len(a)), counts)
     first = np.concatenate([[0], np.cumsum(counts)[:-1]])
@@ -739,7 +747,7 @@ def _candidates(a, b, lo, size, cut):
     p, q = pairs[:, 0], pairs[:, 1]
     i, j = owner[p], owner[q]
     n = np.rint((pts[q] - pts[p]) / size).astype(np.int64)
-    keep = (i != j) | np.any(n != 0, axis=1)
+    keep = ((i != j) | np.any(n != 0, axis=1)) & usable[i] & usable[j]
     i, j, n = i[keep], j[keep], n[keep]
     # canonical orientation of each pair: i <= j, and n > 0 (lexicographically) when i == j
     swap = (i > j) | ((i == j) & _lex_negative(n))
@@ -768,7 +776,7 @@ class _Filament:
     def __init__(self, a, b):
         self.a = a
         self.L = float(np.linalg.norm(b - a))
-        self.t = (b - a) / self.L
+        self.t = (b - a) / self.L if self.L > 0 else np.zeros(3)
         self.s = [0.0, self.L]
         self.pos = [a.copy(), b.copy()]
         self.junction: list[int | None] = [None, None]
@@ -843,7 +851,9 @@ def _network(
         )
     a, b = np.asarray(p0, float), np.asarray(p1, float)
     nf = len(a)
-    cand = _candidates(a, b, lo, size, capture_distance)
+    # a filament shorter than min_segment cannot take a crosslink vertex apart from its ends
+    usable = np.linalg.norm(b - a, axis=1) > min_segment
+    cand = _candidates(a, b, lo, size, capture_distance, usable)
     ci, cj, cn = cand[:, 0], cand[:, 1], cand[:, 2:]
     s, t, dist = closest_points(a[ci], b[ci], a[cj] - cn * size, b[cj] - cn * size)
     hit = dist < capture_distance
