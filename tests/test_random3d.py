@@ -358,3 +358,21 @@ def test_generator_is_fast_on_ten_thousand_elements():
         f"generated in {dt:.2f} s"
     )
     assert st.n_elements > 8000
+
+
+def test_example_script_runs(tmp_path):
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    script = Path(__file__).resolve().parents[1] / "examples" / "network3d.py"
+    out = tmp_path / "n3d.png"
+    p = subprocess.run(
+        [sys.executable, str(script), "--out", str(out)],
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
+    assert p.returncode == 0, p.stderr
+    assert out.stat().st_size > 10_000
+    assert p.stdout.count("G0 = ") == 2 and "mesh_size" in p.stdout
