@@ -2,7 +2,7 @@
 
 Mikado networks at the paper's density (20 filaments of length 2.5 L per 3 L x 3 L, F-ATP-actin
 at 120 nm mesh size: EI = 100 kT L, EA = 1e6 kT / L, elements <= 0.3 L; reduced units, lengths
-in L) are built in periodic (Lees--Edwards) cells of side W = 2, 3, 4, 6 and 8 L
+in L) are built in periodic (Lees--Edwards) cells of side W = 2, 3, 4, 6, 8 and 10 L
 (``femld.networks.mikado(..., periodic=True)``): no edges, no clipping, every filament welded
 at its crossings with all the others' images.  G0 is the exact linear modulus of each network
 (``femld.networks.periodic.periodic_modulus``, energy per area, kT / L^2), averaged over many
@@ -11,10 +11,13 @@ periodic cell holds more filament length per area (rho = 5.56 / L) than the pape
 
 The table gives the mean, its standard error, the affine bound and the mean connectivity.  The
 fit ``G0(W) = G0(inf) + A W^-p`` (weighted least squares; for every trial ``G0(inf)`` a
-log-log line through ``|G0(W) - G0(inf)|``, the best one kept) extrapolates to the infinite
-network.  Small cells are stiffer (a filament 2.5 L long reaches far around a 2 L cell); G0
-levels off from W ~ 6 L (about 2.4 filament lengths), faster than 1 / W: a straight-line fit
-against 1 / W over 2-6 L would put G0(inf) at less than half the plateau.
+log-log line through ``G0(W) - G0(inf)``, the best one kept) extrapolates to the infinite
+network and prints the range of ``G0(inf)`` within one standard error (chi^2 + 1).  Small
+cells are stiffer: a filament 2.5 L long reaches around a 2 L cell and meets the images of
+the others many times.  G0 halves from W = 2 L to 10 L, and the decrease slows from about
+W = 6 L (2.4 filament lengths); with the network-to-network scatter of G0 (standard errors of
+5-12 %) the exponent ``p`` and ``G0(inf)`` are only loosely fixed, so the range printed
+matters more than the best value.
 
 Usage::
 
@@ -37,7 +40,7 @@ from femld.networks.periodic import affine_modulus, periodic_modulus
 DENSITY = 20 / 9
 LENGTH = 2.5
 ELEMENT = 0.3
-SIZES = (2.0, 3.0, 4.0, 6.0, 8.0)
+SIZES = (2.0, 3.0, 4.0, 6.0, 8.0, 10.0)
 
 
 def measure(W: float, seeds: int) -> dict:
@@ -112,7 +115,7 @@ def main(argv=None):
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    seeds = 3 if args.smoke else (16 if args.quick else 64)
+    seeds = 3 if args.smoke else (12 if args.quick else 32)
     sizes = SIZES[:4] if args.smoke else SIZES
     t0 = time.perf_counter()
     rows = [measure(W, seeds) for W in sizes]
