@@ -178,6 +178,16 @@ def test_dangling_ends_carry_no_linear_load():
     assert periodic_modulus(bare) == pytest.approx(periodic_modulus(full), rel=1e-8)
 
 
+def test_box_keeps_dangling_arms_on_request():
+    hash_ = [((1, -1), (1, 4)), ((2, -1), (2, 4)), ((-1, 1), (4, 1)), ((-1, 2), (4, 2))]
+    pruned = from_lines(hash_, box=(3, 3), element_size=0.5)
+    kept = from_lines(hash_, box=(3, 3), element_size=0.5, keep_dangling=True)
+    assert [f.points for f in pruned.filaments][2] == [[1, 1], [2, 1]]
+    assert [f.points for f in kept.filaments][2] == [[0, 1], [1, 1], [2, 1], [3, 1]]
+    assert len(kept.crosslinks) == len(pruned.crosslinks) == 4
+    assert ("f2", 2) in kept.crosslinks[0].nodes  # the welds move along the longer arm
+
+
 def test_finite_clusters_are_pruned_and_would_be_under_constrained():
     lines = [*GRID, ((0.2, 0.2), (0.4, 0.5))]  # a loose rod in the cell
     assert [f.id for f in from_lines(lines, box=(3, 3), periodic=True).filaments] == ["f0", "f1"]

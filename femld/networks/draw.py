@@ -106,7 +106,8 @@ def draw_network(
         Style of the filaments and crosslink dots.
     box : (W, H) or (x_min, y_min, x_max, y_max), optional
         The network's box [length].  When given, it is drawn as a dotted outline and the
-        shear walls span its width; otherwise they span the nodes.
+        shear walls span its width; otherwise they span the nodes.  Ignored for a periodic
+        network, whose cell is drawn.
     wrap : bool
         Periodic networks only.  False (default): every filament is drawn unwrapped, as the
         spec gives it, so filaments reach past the cell, which is drawn as a dashed outline.

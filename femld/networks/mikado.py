@@ -928,7 +928,8 @@ def _periodic_crossings(a: np.ndarray, b: np.ndarray, box: np.ndarray, names, to
     ln = np.linalg.norm(d, axis=1)
     bb_lo, bb_hi = np.minimum(a, b), np.maximum(a, b)
     out = ([], [], [], [], [])
-    block = max(1, min(nf, 2_000_000 // max(nf, 1)))
+    # fewer rows than in the box: every pair expands into its candidate image shifts
+    block = max(1, min(nf, 500_000 // max(nf, 1)))
     for r0 in range(0, nf, block):
         r1 = min(nf, r0 + block)
         ii, jj = np.nonzero(np.arange(r0, r1)[:, None] <= np.arange(nf)[None, :])
