@@ -3,6 +3,8 @@ explicit-image geometry, spring crosslinks and bad input."""
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 import pytest
 from hypothesis import given, settings
@@ -272,3 +274,97 @@ def test_periodic_bad_input():
     lin = {**d, "filaments": [{**f, "material": {"EI": 1.0}} for f in d["filaments"]]}
     with pytest.raises(ModelError, match="needs material.EA"):
         Model.from_spec(ModelSpec.model_validate({**lin, "crosslinks": []}))
+
+
+# -- thermal runs ---------------------------------------------------------------------------------
+def _thermal_scene(integrator, frame="corotational", t_end=2.0, ensemble=64):
+    from femld.scene import Scene, ThermalBath
+
+    spec = periodic_triangular_lattice(
+        1.0,
+        3,
+        4,
+        material=MAT,
+        jitter=0.25,
+        seed=1,
+        element_options={"frame": frame},
+        bath=ThermalBath(kT=1e-4, xi=1.0, noise="consistent"),
+    )
+    return Scene.model_validate(
+        {
+            "model": spec.model_dump(),
+            "integrator": integrator,
+            "run": {"t_end": t_end, "ensemble": ensemble, "seed": 1},
+            "observe": [
+                {"name": "energy"},
+                {"name": "stress_xy"},
+                {"name": "stress_xy", "estimator": "zero-variance"},
+                {"name": "pressure"},
+            ],
+        }
+    )
+
+
+def test_exact_sampler_gives_equipartition_in_a_periodic_cell():
+    """Near-harmonic periodic network (kT / (EA a) = 1e-5): metropolis gives <U> = n_slow kT/2
+    (anharmonic corrections ~ 1e-5 relative) from the equilibrium start, and the zero-variance
+    stress agrees with the raw virial stress with a far smaller error bar."""
+    from femld.api import build_simulation
+
+    sim = build_simulation(_thermal_scene({"type": "metropolis", "dt": 0.01}))
+    s = sim.run().summary
+    m = sim.model
+    n_slow = m.n_red - len(m.fast_axial)
+    U, se = s["observables"]["energy"]["mean"], s["observables"]["energy"]["sem"]
+    exact = 0.5 * n_slow * 1e-4
+    assert se < 0.02 * exact, f"standard error {se:.3g} too wide to test equipartition"
+    assert abs(U - exact) < 3 * se, f"<U> = {U:.6g} +- {se:.2g} vs n_slow kT/2 = {exact:.6g} (3 SE)"
+    raw, zv = s["observables"]["stress_xy"], s["observables"]["stress_xy:zv"]
+    assert zv["sem"] < 0.1 * raw["sem"]
+    assert abs(raw["mean"] - zv["mean"]) < 3 * math.hypot(raw["sem"], zv["sem"])
+    assert s["acceptance"] > 0.9
+
+
+@pytest.mark.parametrize(
+    "integrator",
+    [{"type": "implicit", "dt": 0.002, "theta": 0.5}, {"type": "euler-maruyama", "dt": 1e-4}],
+    ids=["implicit", "euler-maruyama"],
+)
+@pytest.mark.parametrize("frame", ["fixed", "corotational"])
+def test_every_integrator_runs_a_periodic_cell(integrator, frame):
+    from femld.api import build_simulation
+
+    sim = build_simulation(_thermal_scene(integrator, frame, t_end=0.05, ensemble=8))
+    s = sim.run().summary
+    assert "error" not in s
+    assert all(math.isfinite(v["mean"]) for v in s["observables"].values())
+
+
+def test_recording_and_vtu_of_a_periodic_cell(tmp_path):
+    from femld.api import build_simulation
+    from femld.recording.replay import load
+    from femld.reporters.rerun import RerunReporter
+    from femld.reporters.vtu import write_vtu_frame
+
+    sc = _thermal_scene({"type": "metropolis", "dt": 0.01}, t_end=0.2, ensemble=2)
+    rrd = tmp_path / "p.rrd"
+    sim = build_simulation(sc, reporters=[RerunReporter(rrd, every=5)])
+    st = sim.run()
+    rec = load(rrd)
+    assert rec.complete and rec.n_frames >= 4
+    m = sim.model
+    # unwrapped drawing: consecutive nodes of a filament are one element length apart (a node
+    # welded to an image is drawn at the image, not across the cell)
+    for i, f in enumerate(m.filaments):
+        R = m.filament_reference(i)
+        np.testing.assert_allclose(
+            np.linalg.norm(np.diff(R, axis=0), axis=1), m.elements.length[f.elements], rtol=1e-9
+        )
+    import meshio
+
+    out = write_vtu_frame(m, m.full(st.state.q)[0], tmp_path / "p.vtu")
+    mesh = meshio.read(out)
+    seg = np.diff(mesh.points[mesh.cells[0].data], axis=1)[:, 0]
+    assert np.all(np.linalg.norm(seg, axis=1) < 1.6)  # no element spans the cell
+    wrapped = m.wrap(mesh.points[mesh.cells[0].data[:, 0], :2])
+    np.testing.assert_allclose(wrapped, mesh.points[mesh.cells[0].data[:, 0], :2], atol=1e-12)

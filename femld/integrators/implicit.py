@@ -188,9 +188,11 @@ class Implicit(Integrator):
         # U is quadratic in the drag-free axial DOFs with a constant Hessian, so after each
         # step one solve restores axial equilibrium exactly (the linearised step leaves an
         # O(|ds|^2) strain error that would otherwise bias the axial force by EA |ds|^2)
-        C = model.C.tolil(copy=True)
-        if len(fast):
-            C[fast, :] = 0.0  # algebraic rows (no effect when xi_axial = 0)
+        # algebraic rows (no effect when xi_axial = 0): zeroed by a diagonal row mask, which
+        # stays sparse (LIL row assignment costs minutes on 1e4-element networks)
+        keep = np.ones(n)
+        keep[fast] = 0.0
+        C = sp.diags(keep) @ model.C
         self._C = C.toarray() if n <= self.DENSE_MAX else C.tocsc()
         self.dense = n <= self.DENSE_MAX
         self._fast = fast
@@ -219,9 +221,7 @@ class Implicit(Integrator):
                 "on the nonlinear model use theta: 0.5 or stationary: plain"
             )
         if self.noisy:
-            S = self._S.tolil(copy=True)
-            if len(fast):
-                S[fast, :] = 0.0  # no random load on equilibrium rows
+            S = sp.diags(keep) @ sp.csr_matrix(self._S)  # no random load on equilibrium rows
             S = S.toarray() if self.dense else S.tocsr()
             self._Sd = np.sqrt(dt) * S
             self.n_random = self._S.shape[1]
