@@ -75,7 +75,8 @@ loads, keeps its quadratic fluctuation).  Valid for exact stationary sampling on
 (:func:`femld.estimators.zero_variance_valid` says which).  Every observable that is a smooth
 function of ``x`` has one; an observable may give its gradient ``grad(model, q, fi)`` in reduced
 coordinates (``energy``, ``shear_force``, ``shear_stress``, ``midpoint_deflection``,
-``midpoint_w2`` do), otherwise central finite differences at ``q0`` are used.  The set-up (one
+``midpoint_w2``, the ``stress_*`` components and ``pressure`` do), otherwise central finite
+differences at ``q0`` are used.  The set-up (one
 static solve, one tangent factorisation, one solve per observable) runs once per compile.
 """
 
@@ -331,6 +332,22 @@ def stress_tensor(model, x: np.ndarray) -> np.ndarray:
     return np.einsum("...ea,...eb->...ab", g, chord) / geo.volume
 
 
+def stress_gradient(model, q: np.ndarray, a: int, b: int) -> np.ndarray:
+    """Exact ``d sigma_ab / dq`` (n_red,) at one reduced state ``q``: element by element
+    ``(1/V) [K_e[row g_2a] chord_b + g_2a (e_{2b} - e_{1b})]``, gathered to the free DOFs."""
+    el = model.elements
+    nd = model.node_dofs
+    t = np.asarray(el.translation_dofs)
+    xe = model.element_dofs(model.full(np.asarray(q, float)))
+    Ke = el.tangent_stiffness(xe)
+    g = el.internal_force(xe)[:, nd + t[a]]
+    chord = (el.X2 - el.X1)[:, b] + xe[:, nd + t[b]] - xe[:, t[b]]
+    ge = Ke[:, nd + t[a], :] * chord[:, None]
+    ge[:, nd + t[b]] += g
+    ge[:, t[b]] -= g
+    return _reduce_element(model, ge) / model.periodic.volume
+
+
 _AXES = "xyz"
 
 
@@ -347,10 +364,18 @@ for _a, _b in ((0, 1), (0, 0), (1, 1), (2, 2), (0, 2), (1, 2)):
         f"stress_{_AXES[_a]}{_AXES[_b]}",
         needs_ea=True,
         needs_periodic=3 if 2 in (_a, _b) else 2,
+        grad=lambda model, q, fi, _a=_a, _b=_b: stress_gradient(model, q, _a, _b),
     )(_stress_component(_a, _b))
 
 
-@_reg("pressure", needs_ea=True, needs_periodic=2)
+@_reg(
+    "pressure",
+    needs_ea=True,
+    needs_periodic=2,
+    grad=lambda model, q, fi: (
+        -sum(stress_gradient(model, q, k, k) for k in range(model.dimension)) / model.dimension
+    ),
+)
 def _pressure(model, x, fi):
     """Configurational pressure -tr(sigma)/dim (periodic cell) [energy / volume]."""
     s = stress_tensor(model, x)

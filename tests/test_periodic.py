@@ -368,3 +368,32 @@ def test_recording_and_vtu_of_a_periodic_cell(tmp_path):
     assert np.all(np.linalg.norm(seg, axis=1) < 1.6)  # no element spans the cell
     wrapped = m.wrap(mesh.points[mesh.cells[0].data[:, 0], :2])
     np.testing.assert_allclose(wrapped, mesh.points[mesh.cells[0].data[:, 0], :2], atol=1e-12)
+
+
+def test_stress_gradients_match_finite_differences():
+    from femld.observables import stress_gradient
+
+    m = lattice(4, 4, jitter=0.2, seed=4, gamma=0.03, element_options={"frame": "corotational"})
+    rng = np.random.default_rng(2)
+    q = 0.01 * rng.standard_normal(m.n_red)
+    h = 1e-6
+    for a, b in ((0, 1), (0, 0), (1, 1)):
+        g = stress_gradient(m, q, a, b)
+        for i in rng.choice(m.n_red, 6, replace=False):
+            e = np.zeros(m.n_red)
+            e[i] = h
+            sp_, sm = (stress_tensor(m, m.full(q + s * e)[None])[0, a, b] for s in (1, -1))
+            assert abs((sp_ - sm) / (2 * h) - g[i]) < 1e-6 * max(1.0, np.abs(g).max())
+
+
+def test_modulus_at_a_strained_state_is_the_differential_one():
+    """At gamma != 0 the default expansion point is the relaxed state: G = d sigma / d gamma."""
+    g, h = 0.02, 1e-5
+    m = lattice(4, 4, jitter=0.2, seed=6, gamma=g, element_options={"frame": "corotational"})
+    G = periodic_modulus(m)
+
+    def sigma(gg):
+        mg = lattice(4, 4, jitter=0.2, seed=6, gamma=gg, element_options={"frame": "corotational"})
+        return stress_tensor(mg, mg.full(solve_static(mg, tol=1e-13).q)[None])[0, 0, 1]
+
+    assert abs((sigma(g + h) - sigma(g - h)) / (2 * h) / G - 1) < 1e-5

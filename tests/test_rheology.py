@@ -78,8 +78,8 @@ def test_green_kubo_agrees_with_oscillatory_shear_within_3_se():
             {"t_end": 1.0, "ensemble": 16, "seed": 4},
         ),
         w,
-        amplitude=0.01,
-        cycles=4,
+        amplitude=0.03,
+        cycles=8,
         transient=1,
         steps_per_cycle=100,
     )

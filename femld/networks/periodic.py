@@ -54,8 +54,20 @@ def strain_direction(model: Model) -> np.ndarray:
     return b.reshape(-1)
 
 
+def _equilibrium(model: Model) -> np.ndarray:
+    """The static equilibrium the linear response is taken about: the reference when nothing
+    strains or pre-stresses the network, else a Newton solve (imposed gamma, spring rest
+    lengths, loads)."""
+    offsets = model.element_offset is not None and np.any(model.periodic.static_offset)
+    if model.imposed_strain == 0.0 and not offsets and not model.spec.loads:
+        return np.zeros(model.n_red)
+    from ..static import solve_static
+
+    return solve_static(model, tol=1e-12).q
+
+
 def _operators(model: Model, q: np.ndarray | None):
-    q = np.zeros(model.n_red) if q is None else np.asarray(q, float)
+    q = _equilibrium(model) if q is None else np.asarray(q, float)
     Ke = model.elements.tangent_stiffness(model.element_dofs(model.full(q)))
     Kb = _block_diag(Ke)
     G = model.element_gather.tocsr()
@@ -77,8 +89,9 @@ def periodic_modulus(network, q: np.ndarray | None = None) -> float:
     Parameters
     ----------
     network : Model or ModelSpec
-        A periodic model; its tangent is taken at the reduced state ``q`` (default: the
-        reference, which is the equilibrium of an unstressed network at ``gamma = 0``).
+        A periodic model; its tangent is taken at the reduced state ``q`` (default: its static
+        equilibrium: the reference for an unstressed network at ``gamma = 0``, else a Newton
+        solve at the imposed ``gamma``, so the modulus is the differential one there).
 
     Returns
     -------
