@@ -24,8 +24,8 @@ def node_layout(spec: ModelSpec) -> tuple[np.ndarray, list[np.ndarray]]:
     """Reference node coordinates and each filament's node indices after welding.
 
     The numbering follows :meth:`femld.model.Model.from_spec`.  Filaments are meshed in order,
-    and welded nodes are merged into the lowest-numbered node of their group, keeping the
-    order.  Displacements taken from a compiled model (``model.full(q)``) can thus be drawn
+    and rigidly welded nodes are merged into the lowest-numbered node of their group, keeping
+    the order (spring crosslinks keep their two nodes).  Displacements taken from a compiled model (``model.full(q)``) can thus be drawn
     without compiling.
 
     Returns
@@ -46,6 +46,8 @@ def node_layout(spec: ModelSpec) -> tuple[np.ndarray, list[np.ndarray]]:
     by_id = {f.id: k for k, f in enumerate(spec.filaments)}
     rows, cols = [], []
     for c in spec.crosslinks:
+        if c.type != "rigid":  # a spring joins two nodes, it does not merge them
+            continue
         ids = [int(local[by_id[f]][_index(at, len(local[by_id[f]]))]) for f, at in c.nodes]
         rows += ids[1:]
         cols += ids[:-1]

@@ -461,8 +461,9 @@ def network_stats(spec: ModelSpec) -> NetworkStats:
     for c in spec.crosslinks:
         ids = [node(f, at) for f, at in c.nodes]
         xl_nodes.update(ids)
-        rows += ids[1:]
-        cols += ids[:-1]
+        if c.type == "rigid":  # a spring keeps its two nodes apart
+            rows += ids[1:]
+            cols += ids[:-1]
     n_total = int(offset[-1])
     labels = _components(n_total, np.asarray(rows, int), np.asarray(cols, int))
     n_nodes = int(labels.max()) + 1 if n_total else 0
