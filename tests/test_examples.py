@@ -93,3 +93,11 @@ def test_network_examples_smoke(tmp_path):
         text = run_script(ROOT / "examples" / script, "--smoke", "--out", out)
         assert out.stat().st_size > 10_000, script
         assert marker in text and "figure written to" in text, (script, text[-500:])
+
+
+def test_periodic_networks_example_quick(tmp_path):
+    """The README's periodic-cell figures: both panels and the spectrum in --quick mode."""
+    text = run_script(ROOT / "examples" / "periodic_networks.py", "--quick", "--out", tmp_path)
+    assert "G0 = " in text and "green-kubo" in text and "oscillatory" in text, text[-800:]
+    for name in ("periodic_network.png", "periodic_moduli.png"):
+        assert (tmp_path / name).stat().st_size > 10_000

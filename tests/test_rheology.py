@@ -94,6 +94,23 @@ def test_green_kubo_agrees_with_oscillatory_shear_within_3_se():
             )
 
 
+def test_metropolis_scene_runs_implicit_with_a_warning_and_no_integrator_is_fine():
+    tab = oscillatory_moduli(
+        lattice_scene(integrator={"type": "metropolis", "dt": 1e-3}),
+        [1.0],
+        amplitude=1e-4,
+        cycles=1,
+        transient=1,
+        steps_per_cycle=64,
+    )
+    assert any("implicit theta = 1/2" in w for w in tab.info["warnings"])
+    sc = lattice_scene()
+    bare = Scene.model_validate({"model": sc.model.model_dump()})
+    a = oscillatory_moduli(bare, [3.0], amplitude=1e-4, cycles=1, transient=1)
+    ex = linear_spectrum(sc.compile(), [3.0])[0]
+    assert abs(a.G_storage[0] / ex.real - 1) < 2e-3
+
+
 def test_rheology_cli_writes_the_contract_files(tmp_path):
     p = tmp_path / "lat.yaml"
     p.write_text(lattice_scene().to_yaml())
@@ -140,6 +157,36 @@ def test_rheology_bad_input(tmp_path, capsys):
     )
     assert "thermal" in capsys.readouterr().err
     with pytest.raises(ModelError, match="implicit"):
-        oscillatory_moduli(lattice_scene(integrator={"type": "metropolis", "dt": 1e-3}), [1.0])
+        oscillatory_moduli(
+            lattice_scene(integrator={"type": "metropolis", "dt": 1e-3}),
+            [1.0],
+            strict_integrator=False,
+        )
     with pytest.raises(ModelError, match="amplitude"):
         oscillatory_moduli(lattice_scene(), [1.0], amplitude=-1.0)
+
+
+def test_drag_free_dofs_follow_the_imposed_strain():
+    """A periodic Mikado cell (EA = 1e6, drag-free axial DOFs): at omega = 100, theta = 1/2, the
+    loss modulus (2 % of G') matches the exact spectrum to 1 %; a lag of the fast DOFs behind
+    the strain used to make it five times too large."""
+    from femld.networks import mikado
+    from femld.networks.paper import paper_material
+
+    spec = mikado(
+        9,
+        length=2.5,
+        box=(2.0, 2.0),
+        seed=1,
+        element_size=0.3,
+        material=paper_material("ATP-120nm"),
+        periodic=True,
+    )
+    sc = Scene.model_validate({"model": spec.model_dump()})
+    m = sc.compile()
+    assert len(m.fast_axial) > 0
+    w = [100.0]
+    ex = linear_spectrum(m, w)[0]
+    tab = oscillatory_moduli(sc, w, amplitude=1e-4, cycles=2, transient=2, steps_per_cycle=200)
+    assert abs(tab.G_loss[0] / ex.imag - 1) < 0.01, (tab.G_loss[0], ex)
+    assert abs(tab.G_storage[0] / ex.real - 1) < 0.005, (tab.G_storage[0], ex)

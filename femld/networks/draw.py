@@ -25,8 +25,8 @@ def node_layout(spec: ModelSpec) -> tuple[np.ndarray, list[np.ndarray]]:
 
     The numbering follows :meth:`femld.model.Model.from_spec`.  Filaments are meshed in order,
     and rigidly welded nodes are merged into the lowest-numbered node of their group, keeping
-    the order (spring crosslinks keep their two nodes).  Displacements taken from a compiled model (``model.full(q)``) can thus be drawn
-    without compiling.
+    the order (spring crosslinks keep their two nodes).  Displacements taken from a compiled
+    model (``model.full(q)``) can thus be drawn without compiling.
 
     Returns
     -------

@@ -41,13 +41,13 @@ import csv
 import json
 import math
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 import numpy as np
 
 from ..api import build_integrator
-from ..assembly import _block_diag
+from ..assembly import FastEquilibrium, _block_diag
 from ..integrators.base import State
 from ..model import Model, ModelError
 from ..scene import IntegratorSpec, Scene
@@ -254,29 +254,46 @@ def oscillatory_moduli(
     transient: int = 2,
     steps_per_cycle: int = 200,
     progress: Callable[[str], None] | None = None,
+    strict_integrator: bool = True,
 ) -> ModuliTable:
     """G', G'' from imposed ``gamma_0 sin(omega t)`` (see the module docstring).
 
-    ``scene.integrator`` must be ``implicit`` (a driven protocol has no stationary distribution
-    for a Metropolis test to target); its ``dt`` is the finest step used: each frequency runs
+    The run uses the ``implicit`` integrator: the scene's, or, where the scene gives another
+    one (``metropolis`` samples equilibrium only; a driven protocol has no stationary
+    distribution for its test), ``implicit`` theta = 1/2 at the scene's ``dt`` with a warning
+    (``strict_integrator=False`` refuses instead); without an integrator section, theta = 1/2
+    at ``dt = 2 pi / (max(omega) steps_per_cycle)``.  That ``dt`` is the finest step used:
+    each frequency runs
     ``N = min(steps_per_cycle, floor(2 pi / (omega dt)))`` steps per cycle of ``dt_omega = 2 pi
     / (omega N)`` (implicit steps are stable at any size; the steady response error is set by
     ``omega dt_omega = 2 pi / N``).  ``omega > pi / dt`` (beyond the Nyquist limit of ``dt``)
     is refused; fewer than 16 steps per cycle is warned about.  ``scene.run`` gives the
     ensemble size and seed (default 1 member, seed 0).
     """
-    spec = _integrator_spec(scene, "oscillatory shear")
-    if spec.type != "implicit":
-        raise ModelError(
-            f"oscillatory shear runs the implicit integrator (the scene has {spec.type!r}): a "
-            "driven protocol has no stationary distribution for a Metropolis test, and the "
-            "explicit step would need dt below the stiff modes; set integrator.type: implicit"
+    warns = []
+    omegas = np.asarray(omegas, float)
+    spec = scene.integrator
+    if spec is None:
+        # no step given: theta = 1/2 at steps_per_cycle steps per period of the fastest omega
+        spec = IntegratorSpec(
+            type="implicit", dt=2 * math.pi / (float(omegas.max()) * steps_per_cycle), theta=0.5
         )
+    elif spec.type != "implicit":
+        if not strict_integrator:
+            raise ModelError(
+                f"oscillatory shear runs the implicit integrator (the scene has {spec.type!r})"
+            )
+        warns.append(
+            f"oscillatory shear runs implicit theta = 1/2 at the scene's dt = {spec.dt:g}: the "
+            f"scene's {spec.type!r} is for equilibrium sampling (a driven run has no stationary "
+            "distribution for a Metropolis test, an explicit step would need dt below the "
+            "stiff modes)"
+        )
+        spec = IntegratorSpec(type="implicit", dt=spec.dt, theta=0.5)
     if not (amplitude > 0 and math.isfinite(amplitude)):
         raise ModelError(f"--amplitude {amplitude}: give a positive strain amplitude, e.g. 1e-3")
     if cycles < 1 or transient < 0 or steps_per_cycle < 8:
         raise ModelError("cycles >= 1, transient >= 0 and steps_per_cycle >= 8 are needed")
-    omegas = np.asarray(omegas, float)
     nyq = math.pi / spec.dt
     if np.any(omegas > nyq):
         raise ModelError(
@@ -289,7 +306,6 @@ def oscillatory_moduli(
     B = 1 if run is None else int(run.ensemble)
     seed = 0 if run is None else int(run.seed)
     table = ModuliTable()
-    warns = []
     for k, w in enumerate(omegas):
         model = scene.compile()
         _check_model(model)
@@ -309,12 +325,23 @@ def oscillatory_moduli(
         s = np.empty((n_meas, B))
         tt = np.empty(n_meas)
         n_total = (transient + cycles) * N
+        # The drag-free DOFs follow the strain instantly, so they are brought to equilibrium
+        # whenever the strain changes: at the step's forcing strain gamma(t_n + theta dt)
+        # before it (the step condenses them about an equilibrium start: a start off
+        # equilibrium by the strain increment loses 1 - theta of that increment, a first-order
+        # error in dt that made G'' five times too large at EA = 1e6, theta = 1/2), and at
+        # gamma(t_{n+1}) after it, where the stress is measured.
+        fast = FastEquilibrium(model, model.fast_axial) if len(model.fast_axial) else None
         for n in range(n_total):
             model.impose_strain(g_start + amplitude * math.sin(w * (n + theta) * dt))
+            if fast is not None:
+                st = replace(st, q=fast.solve(st.q)[0])
             st = integ.step(st)
+            t = (n + 1) * dt
+            model.impose_strain(g_start + amplitude * math.sin(w * t))
+            if fast is not None:
+                st = replace(st, q=fast.solve(st.q)[0])
             if n + 1 > transient * N:
-                t = (n + 1) * dt
-                model.impose_strain(g_start + amplitude * math.sin(w * t))
                 j = n + 1 - transient * N - 1
                 s[j] = s_of(st.q)
                 tt[j] = t
