@@ -397,3 +397,30 @@ def test_modulus_at_a_strained_state_is_the_differential_one():
         return stress_tensor(mg, mg.full(solve_static(mg, tol=1e-13).q)[None])[0, 0, 1]
 
     assert abs((sigma(g + h) - sigma(g - h)) / (2 * h) / G - 1) < 1e-5
+
+
+@pytest.mark.parametrize(
+    "change, words",
+    [
+        ({"periodic": {"box": [1.5, 1.5]}}, "twice the longest element"),
+        ({"supports": [{"type": "hinge", "filament": "b0_0", "at": 0}]}, "face of the periodic"),
+        ({"shear": {"gamma": 0.01}}, "exclude each other"),
+        ({"periodic": {"box": [4.0, 3.4, 2.0]}}, "one cell length per axis"),
+    ],
+    ids=["small-box", "support-on-face", "with-shear", "box-dimension"],
+)
+def test_bad_periodic_scenes_exit_2_with_one_message(tmp_path, capsys, change, words):
+    from femld.cli import main as femld_cli
+    from femld.scene import Scene
+
+    spec = periodic_triangular_lattice(1.0, 4, 4, material=MAT)
+    d = Scene(model=spec).model_dump()
+    d["model"].update(change)
+    p = tmp_path / "bad.yaml"
+    import yaml
+
+    p.write_text(yaml.safe_dump(d))
+    for cmd in (["validate", str(p)], ["solve", str(p), "--out", str(tmp_path / "o")]):
+        assert femld_cli(cmd) == 2
+        err = capsys.readouterr().err
+        assert words in err and "Traceback" not in err, err
