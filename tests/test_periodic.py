@@ -424,3 +424,26 @@ def test_bad_periodic_scenes_exit_2_with_one_message(tmp_path, capsys, change, w
         assert femld_cli(cmd) == 2
         err = capsys.readouterr().err
         assert words in err and "Traceback" not in err, err
+
+
+def test_wrapped_view_folds_each_filament_into_the_cell():
+    from femld.reporters.rerun import _fold
+
+    from femld.networks import mikado
+
+    spec = mikado(9, length=2.5, box=(2.0, 2.0), seed=1, element_size=0.3, periodic=True)
+    spec = spec.model_copy(update={"periodic": spec.periodic.model_copy(update={"gamma": 0.1})})
+    m = Model.from_spec(spec)
+    x = m.full(solve_static(m, tol=1e-10).q)
+    nd = m.node_dofs
+    crossed = 0
+    for i, f in enumerate(m.filaments):
+        P = m.filament_reference(i) + x.reshape(-1, nd)[f.nodes, :2]
+        pieces = _fold(m.wrap, P)
+        crossed += len(pieces) > 1
+        for piece in pieces:  # every piece starts in the cell
+            np.testing.assert_allclose(piece[0], m.wrap(piece[:1])[0], atol=1e-12)
+        # the pieces are the unwrapped polyline cut at the crossings, each moved rigidly
+        steps = np.concatenate([np.diff(piece, axis=0) for piece in pieces])
+        np.testing.assert_allclose(steps, np.diff(P, axis=0), atol=1e-12)
+    assert crossed > 0  # some filaments cross the cell boundary

@@ -19,6 +19,9 @@ timelines
     the ensemble mean of each observable of the run at the frame.
 ``femld/acceptance`` (Scalars)
     Metropolis integrators: the ensemble's acceptance rate since ``t = 0`` at the frame.
+``wrapped/<filament id>`` (LineStrips2D/3D)
+    Periodic cells only: the filament folded into the cell, one strip per piece between
+    boundary crossings (``filaments/...`` is the unwrapped view).
 static
     ``femld/scene`` (TextDocument: the scene YAML, ``Scene.to_yaml``), ``femld/meta`` (recording
     format, femld version, seed, ensemble size, integrator settings, ...), ``supports`` and
@@ -134,6 +137,19 @@ def crosslink_nodes(model) -> np.ndarray:
         np.concatenate([m.nodes for m in model.filaments]), return_counts=True
     )
     return nodes[counts > 1]
+
+
+def _fold(wrap, P: np.ndarray) -> list[np.ndarray]:
+    """A filament's unwrapped polyline ``P`` (k, dim) folded into the periodic cell: pieces
+    between boundary crossings, each shifted by its first node's image; the element that
+    crosses stays with the piece before it (it reaches past the face)."""
+    shift = wrap(P) - P
+    change = np.flatnonzero(np.any(np.abs(np.diff(shift, axis=0)) > 1e-9, axis=1))
+    out, start = [], 0
+    for c in [*change.tolist(), len(P) - 1]:
+        out.append(P[start : c + 2] + shift[start])
+        start = c + 1
+    return [o for o in out if len(o) >= 2]
 
 
 def _tuid(hi: int, lo: int) -> bytes:
@@ -263,6 +279,13 @@ class RerunReporter(Reporter):
         for k, (p, _, _) in enumerate(self._fils):
             self._eid[p] = 2 + len(self._obs_paths) + k
         self._eid[E_ACCEPTANCE] = 2 + len(self._obs_paths) + len(self._fils)
+        # periodic cells: also each filament folded into the cell (``wrapped/<id>``), as one
+        # strip per piece between boundary crossings
+        self._wrap = model.wrap if model.periodic is not None else None
+        self._wrapped = [f"wrapped/{entity_part(m.id)}" for m in model.filaments]
+        if self._wrap is not None:
+            for k, p in enumerate(self._wrapped):
+                self._eid[p] = 3 + len(self._obs_paths) + len(self._fils) + k
         meta = {
             "format": FORMAT,
             "femld_version": __version__,
@@ -449,6 +472,12 @@ class RerunReporter(Reporter):
         Strips = rr.LineStrips2D if self._dim == 2 else rr.LineStrips3D
         for k, (path, _, _) in enumerate(self._fils):
             self._temporal(path, idx, Strips.columns(strips=self._pos[k]), steps)
+            if self._wrap is not None:
+                pieces = [_fold(self._wrap, P) for P in self._pos[k]]
+                cols = Strips.columns(strips=[s for f in pieces for s in f])
+                self._temporal(
+                    self._wrapped[k], idx, cols.partition([len(f) for f in pieces]), steps
+                )
         self.rec.flush()
         self._last_step = int(steps[-1])
         self._reset_buffer()
