@@ -277,7 +277,7 @@ def test_periodic_bad_input():
 
 
 # -- thermal runs ---------------------------------------------------------------------------------
-def _thermal_scene(integrator, frame="corotational", t_end=2.0, ensemble=64):
+def _thermal_scene(integrator, frame="corotational", t_end=2.0, ensemble=64, xi_axial=0.0):
     from femld.scene import Scene, ThermalBath
 
     spec = periodic_triangular_lattice(
@@ -288,7 +288,7 @@ def _thermal_scene(integrator, frame="corotational", t_end=2.0, ensemble=64):
         jitter=0.25,
         seed=1,
         element_options={"frame": frame},
-        bath=ThermalBath(kT=1e-4, xi=1.0, noise="consistent"),
+        bath=ThermalBath(kT=1e-4, xi=1.0, xi_axial=xi_axial, noise="consistent"),
     )
     return Scene.model_validate(
         {
@@ -327,14 +327,20 @@ def test_exact_sampler_gives_equipartition_in_a_periodic_cell():
 
 @pytest.mark.parametrize(
     "integrator",
-    [{"type": "implicit", "dt": 0.002, "theta": 0.5}, {"type": "euler-maruyama", "dt": 1e-4}],
-    ids=["implicit", "euler-maruyama"],
+    [
+        {"type": "implicit", "dt": 0.002, "theta": 0.5},
+        {"type": "euler-maruyama", "dt": 1e-4},
+        {"type": "finite-axial-drag", "dt": 1e-5},
+    ],
+    ids=["implicit", "euler-maruyama", "finite-axial-drag"],
 )
 @pytest.mark.parametrize("frame", ["fixed", "corotational"])
 def test_every_integrator_runs_a_periodic_cell(integrator, frame):
     from femld.api import build_simulation
 
-    sim = build_simulation(_thermal_scene(integrator, frame, t_end=0.05, ensemble=8))
+    xa = 1.0 if integrator["type"] == "finite-axial-drag" else 0.0
+    t_end = 0.005 if xa else 0.05
+    sim = build_simulation(_thermal_scene(integrator, frame, t_end, ensemble=8, xi_axial=xa))
     s = sim.run().summary
     assert "error" not in s
     assert all(math.isfinite(v["mean"]) for v in s["observables"].values())
