@@ -224,8 +224,11 @@ def _end_to_end(model, x, fi):
     nd = model.node_dofs
     trans = np.array(model.elements.translation_dofs)
     a, b = m.nodes[0], m.nodes[-1]
-    ra = model.X[a] + x[..., a * nd + trans]
-    rb = model.X[b] + x[..., b * nd + trans]
+    # the filament's own (unwrapped) end points: in a periodic cell an end may be welded to a
+    # node of the image cell
+    R = model.filament_reference(fi if fi is not None else 0)
+    ra = R[0] + x[..., a * nd + trans]
+    rb = R[-1] + x[..., b * nd + trans]
     return np.linalg.norm(rb - ra, axis=-1)
 
 

@@ -433,9 +433,8 @@ def test_bad_periodic_scenes_exit_2_with_one_message(tmp_path, capsys, change, w
 
 
 def test_wrapped_view_folds_each_filament_into_the_cell():
-    from femld.reporters.rerun import _fold
-
     from femld.networks import mikado
+    from femld.reporters.rerun import _fold
 
     spec = mikado(9, length=2.5, box=(2.0, 2.0), seed=1, element_size=0.3, periodic=True)
     spec = spec.model_copy(update={"periodic": spec.periodic.model_copy(update={"gamma": 0.1})})
@@ -453,3 +452,18 @@ def test_wrapped_view_folds_each_filament_into_the_cell():
         steps = np.concatenate([np.diff(piece, axis=0) for piece in pieces])
         np.testing.assert_allclose(steps, np.diff(P, axis=0), atol=1e-12)
     assert crossed > 0  # some filaments cross the cell boundary
+
+
+def test_end_to_end_uses_the_unwrapped_filament():
+    from femld.networks import mikado
+    from femld.observables import compile_observables, evaluate
+    from femld.scene import ObservableSpec
+
+    spec = mikado(9, length=2.5, box=(2.0, 2.0), seed=1, element_size=0.3, periodic=True)
+    m = Model.from_spec(spec)
+    x = m.full(np.zeros(m.n_red))[None]
+    for f in spec.filaments:
+        b = compile_observables(m, [ObservableSpec(name="end_to_end", filament=f.id)])
+        v = evaluate(m, b, x)[f"end_to_end[{f.id}]"][0]
+        P = np.asarray(f.points)
+        assert abs(v - np.linalg.norm(P[-1] - P[0])) < 1e-12
