@@ -35,7 +35,11 @@ networks need.  The difference ``K_t(q) - K_shared`` is then treated explicitly,
 stays stable while the tangent grows by less than a factor ``1/theta`` between refreshes
 (use ``theta: 1`` for strongly stiffening networks); near an equilibrium state (a network
 held at a strain level) the shared tangent is the natural linearisation and the accuracy is
-that of the per-member scheme to first order in the thermal excursion.
+that of the per-member scheme to first order in the thermal excursion.  Where thermal members
+wander far from the ensemble mean that condition fails: a thermal 3D network of 1e4
+co-rotational elements (kT = 1, ``benchmarks/bench_periodic.py``) goes non-finite within 16
+steps with B = 8 even at a tenth of the paper's dt, while B = 1 (the member is its own mean)
+stays finite; run such networks with B = 1 per process or ``tangent: per-member``.
 """
 
 from __future__ import annotations

@@ -186,6 +186,7 @@ class Metropolis(Integrator):
             self._Css = Css.tocsc()
             self._Cfac = spla.splu(self._Css)
             self._SC = noise_generator(model, "consistent").tocsr()[slow]
+        self._Cw = None  # C_ss embedded in the (n, n) pattern, built on first use
         self.n_random = self._SC.shape[1]
         from ..assembly import FastEquilibrium, ForceEvaluator, TangentAssembler
 
@@ -382,9 +383,10 @@ class Metropolis(Integrator):
         n, S, F = self.model.n_red, self.slow, self.fast
         w = np.ones(n)
         w[S] = th * dt
-        Cw = sp.lil_matrix((n, n))
-        Cw[np.ix_(S, S)] = self._Css.toarray() if sp.issparse(self._Css) else self._Css
-        Cw = Cw.tocsc()
+        if self._Cw is None:  # C_ss embedded in the full (n, n) pattern, kept sparse, once
+            E = sp.csr_matrix((np.ones(len(S)), (S, np.arange(len(S)))), shape=(n, len(S)))
+            self._Cw = (E @ sp.csc_matrix(self._Css) @ E.T).tocsc()
+        Cw = self._Cw
         Ws = sp.diags(w)
         mats = self._ta.sparse(q) if self.nonlinear else [self.model.K.tocsc()]
         facs, As, logdet, ok = [], [], np.zeros(len(mats)), np.ones(len(mats), bool)

@@ -48,6 +48,7 @@ import numpy as np
 
 from ..api import build_integrator
 from ..assembly import FastEquilibrium, _block_diag
+from ..errors import ConvergenceError
 from ..integrators.base import State
 from ..model import Model, ModelError
 from ..scene import IntegratorSpec, Scene
@@ -333,14 +334,20 @@ def oscillatory_moduli(
         # gamma(t_{n+1}) after it, where the stress is measured.
         fast = FastEquilibrium(model, model.fast_axial) if len(model.fast_axial) else None
         for n in range(n_total):
-            model.impose_strain(g_start + amplitude * math.sin(w * (n + theta) * dt))
-            if fast is not None:
-                st = replace(st, q=fast.solve(st.q)[0])
-            st = integ.step(st)
-            t = (n + 1) * dt
-            model.impose_strain(g_start + amplitude * math.sin(w * t))
-            if fast is not None:
-                st = replace(st, q=fast.solve(st.q)[0])
+            try:
+                model.impose_strain(g_start + amplitude * math.sin(w * (n + theta) * dt))
+                if fast is not None:
+                    st = replace(st, q=fast.solve(st.q)[0])
+                st = integ.step(st)
+                t = (n + 1) * dt
+                model.impose_strain(g_start + amplitude * math.sin(w * t))
+                if fast is not None:
+                    st = replace(st, q=fast.solve(st.q)[0])
+            except ConvergenceError as e:
+                raise ConvergenceError(
+                    f"oscillatory shear at omega = {w:.4g}, step {n + 1} of {n_total} (t = "
+                    f"{(n + 1) * dt:.4g}): {e}; lower integrator.dt or use tangent: per-member"
+                ) from None
             if n + 1 > transient * N:
                 j = n + 1 - transient * N - 1
                 s[j] = s_of(st.q)
