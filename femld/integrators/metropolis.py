@@ -550,7 +550,8 @@ def pilot_dt(
     reaches ``target``; returns ``(dt, acceptance)``.
 
     Each candidate runs ``ensemble`` chains for ``steps`` steps from an equilibrium start
-    (:func:`femld.start.equilibrium_start`).  The pilot runs before, and apart from, the
+    (:func:`femld.start.equilibrium_start`); one whose acceptance after a quarter of the steps
+    is below a quarter of the target is dropped there.  The pilot runs before, and apart from, the
     sampling run: the run itself uses one fixed ``dt``, so its chain stays exact.
     """
     from ..start import equilibrium_start
@@ -561,11 +562,18 @@ def pilot_dt(
     q0 = equilibrium_start(model, ensemble, rng)
     dt = 4.0 * ts.tau_1
     best = None
+    chunk = max(1, steps // 4)
     for _ in range(60):
         integ = Metropolis(model, dt, theta=theta)
-        st = integ.advance(State(q=q0.copy(), t=0.0, step=0, rng=rng), steps)
-        acc = float(st.accepted.mean() / steps)
-        if acc >= target:
+        st = State(q=q0.copy(), t=0.0, step=0, rng=rng)
+        while st.step < steps:
+            st = integ.advance(st, min(chunk, steps - st.step))
+            # a candidate far below the target after a quarter of its proposals is dropped
+            # early (the search spends most of its time on too-large steps)
+            if st.step < steps and float(st.accepted.mean() / st.step) < 0.25 * target:
+                break
+        acc = float(st.accepted.mean() / st.step)
+        if st.step == steps and acc >= target:
             best = (dt, acc)
             break
         dt *= 0.5
