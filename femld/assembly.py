@@ -11,7 +11,7 @@ import numpy as np
 import scipy.sparse as sp
 import scipy.sparse.linalg as spla
 
-from .errors import ConvergenceError
+from .errors import ConvergenceError, ModelError
 
 __all__ = [
     "internal_force",
@@ -238,7 +238,8 @@ class CondensedForce(ForceEvaluator):
 
     def sync(self) -> None:
         if self._strain_version != self.model.strain_version and not self.generic:
-            raise NotImplementedError(
+            # its constants (lin0, y0, rhs_S) are built once from the prescribed DOFs
+            raise ModelError(
                 "the condensed fast-axial force of the fixed frame does not follow an imposed "
                 "strain; time-dependent strain protocols use the implicit integrator"
             )
@@ -348,6 +349,7 @@ class CondensedForce(ForceEvaluator):
 
         On the non-quadratic path the second value is the equilibrium fast DOFs (B, n_fast).
         """
+        self.sync()
         if self.generic:
             B = s.shape[0]
             if self._q is None or self._q.shape[0] != B:

@@ -467,3 +467,24 @@ def test_end_to_end_uses_the_unwrapped_filament():
         v = evaluate(m, b, x)[f"end_to_end[{f.id}]"][0]
         P = np.asarray(f.points)
         assert abs(v - np.linalg.norm(P[-1] - P[0])) < 1e-12
+
+
+def test_evaluators_follow_an_imposed_strain():
+    """ForceEvaluator refreshes its prescribed DOFs after Model.impose_strain; the condensed
+    fixed-frame force, whose constants are built once, refuses instead of going stale."""
+    from femld.assembly import CondensedForce, ForceEvaluator
+    from femld.networks import mikado
+
+    spec = mikado(9, length=2.5, box=(2.0, 2.0), seed=1, element_size=0.3, periodic=True)
+    m = Model.from_spec(spec)
+    fe = ForceEvaluator(m)
+    q = 0.001 * np.random.default_rng(0).standard_normal((2, m.n_red))
+    cond = CondensedForce(m, m.fast_axial)
+    m.impose_strain(0.01)
+    fresh = Model.from_spec(
+        spec.model_copy(update={"periodic": spec.periodic.model_copy(update={"gamma": 0.01})})
+    )
+    np.testing.assert_allclose(fe.residual(q), ForceEvaluator(fresh).residual(q), atol=1e-9)
+    np.testing.assert_allclose(m.x0, fresh.x0, atol=1e-15)
+    with pytest.raises(ModelError, match="imposed strain"):
+        cond.slow_residual(q[:, cond.slow])
