@@ -222,8 +222,10 @@ class Model:
         # spring crosslinks become two-node linker elements (axial stiffness k l0, bending
         # stiffness k_bend, no drag), appended after the filament elements
         n_fil_el = n_el
-        lk_nodes, lk_X1, lk_X2 = [], [], []
+        fil_ends = np.concatenate(conn)  # pre-weld node pairs of the filament elements
+        lk_nodes, lk_X1, lk_X2, lk_seen = [], [], [], []
         by_id0 = {m.id: m for m in meshes}
+        scale = max(float(np.ptp(X, axis=0).max()), 1.0)
         for ci, c in enumerate(spec.crosslinks):
             if c.type != "spring":
                 continue
@@ -234,7 +236,6 @@ class Model:
             if box is not None:
                 d = nearest_image(d, box)
             dist = float(np.linalg.norm(d))
-            scale = max(float(np.ptp(X, axis=0).max()), 1.0)
             if dist <= 1e-9 * scale:
                 raise ModelError(
                     f"model.crosslinks[{ci}] (spring) joins nodes at the same position "
@@ -245,6 +246,7 @@ class Model:
             lk_nodes.append((a, b))
             lk_X1.append(X[a])
             lk_X2.append(X[a] + d / dist * l0)
+            lk_seen.append(X[a] + d)  # where the linker sees its far node (nearest image)
             EI.append(np.array([c.k_bend]))
             EA.append(np.array([c.k * l0]))
             for key in extra:
@@ -253,42 +255,27 @@ class Model:
         if lk_nodes:
             element_nodes = np.concatenate([element_nodes, np.asarray(lk_nodes, np.int64)])
         X_pre = X
-        new_index = np.arange(len(X))
         if any(c.type == "rigid" for c in spec.crosslinks):
-            X, element_nodes, meshes, owner, new_index = _weld(
-                spec, X, element_nodes, meshes, owner, box
-            )
+            X, element_nodes, meshes, owner = _weld(spec, X, element_nodes, meshes, owner, box)
             n_nodes = len(X)
         # each element end's reference point: the filament's own (unwrapped) vertex, or the
         # linker's ends; the node it refers to sits at X_N + n L (n: its image vector)
-        Xe = np.empty((n_el, 2, dim))
-        Xe[:n_fil_el, 0] = X_pre[np.concatenate(conn)[:, 0]]
-        Xe[:n_fil_el, 1] = X_pre[np.concatenate(conn)[:, 1]]
+        # and ``seen`` where it sees its nodes (the linker's far end: the nearest image)
+        Xe = X_pre[fil_ends]
+        seen = Xe
         if lk_nodes:
-            Xe[n_fil_el:, 0] = np.asarray(lk_X1)
-            Xe[n_fil_el:, 1] = np.asarray(lk_X2)
-        seen = np.empty((n_el, 2, dim))  # where the element sees its nodes (reference)
-        seen[:n_fil_el] = Xe[:n_fil_el]
-        if lk_nodes:
-            lk = np.asarray(lk_nodes)
-            dvec = np.asarray(lk_X2) - np.asarray(lk_X1)
-            dvec /= np.linalg.norm(dvec, axis=1)[:, None]
-            dist = [
-                np.linalg.norm(nearest_image(X_pre[b] - X_pre[a], box))
-                if box is not None
-                else np.linalg.norm(X_pre[b] - X_pre[a])
-                for a, b in lk
-            ]
-            seen[n_fil_el:, 0] = X_pre[lk[:, 0]]
-            seen[n_fil_el:, 1] = X_pre[lk[:, 0]] + dvec * np.asarray(dist)[:, None]
-        if box is None and not lk_nodes:  # plain welds: elements start at the welded nodes
+            lk_a = np.asarray(lk_nodes)[:, 0]
+            Xe = np.concatenate([Xe, np.stack([lk_X1, lk_X2], axis=1)])
+            seen = np.concatenate([seen, np.stack([X_pre[lk_a], np.asarray(lk_seen)], axis=1)])
+        elif box is None:  # plain welds: elements start at the welded nodes
             Xe = seen = X[element_nodes]
-        rel = seen - X[element_nodes]
-        end_image = image_index(rel, box) if box is not None else np.zeros(rel.shape, np.int64)
-        static_off = X[element_nodes] + end_image * (box if box is not None else 0.0) - Xe
+        if box is not None:
+            end_image = image_index(seen - X[element_nodes], box)
+            static_off = X[element_nodes] + end_image * box - Xe
+        else:
+            end_image = np.zeros(Xe.shape, np.int64)
+            static_off = X[element_nodes] - Xe
         static_off[np.abs(static_off) < 1e-13 * max(1.0, float(np.abs(X).max()))] = 0.0
-        if box is None and np.any(end_image):
-            raise ModelError("internal: image vectors without a periodic cell")
         try:
             elements = ecls(
                 Xe[:, 0],
@@ -1008,7 +995,7 @@ def _weld(spec, X, element_nodes, meshes, owner, box=None):
         FilamentMesh(m.id, new_index[m.nodes], m.elements, m.arclength, m.straight) for m in meshes
     ]
     owner = [owner[k] for k in keep]
-    return X[keep], new_index[element_nodes], meshes, owner, new_index
+    return X[keep], new_index[element_nodes], meshes, owner
 
 
 def _shear_geometry(spec, X: np.ndarray, fixed_t: np.ndarray) -> ShearGeometry:
