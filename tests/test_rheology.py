@@ -190,3 +190,18 @@ def test_drag_free_dofs_follow_the_imposed_strain():
     tab = oscillatory_moduli(sc, w, amplitude=1e-4, cycles=2, transient=2, steps_per_cycle=200)
     assert abs(tab.G_loss[0] / ex.imag - 1) < 0.01, (tab.G_loss[0], ex)
     assert abs(tab.G_storage[0] / ex.real - 1) < 0.005, (tab.G_storage[0], ex)
+
+
+def test_plate_protocol_storage_modulus_tends_to_the_box_modulus():
+    """model.shear scenes are driven through the plate: at low omega G' -> linear_modulus
+    (tau = F / H^2 convention) within 1 %, and G'' grows linearly in omega."""
+    from femld.networks.lattice import triangular_lattice
+    from femld.networks.shear import linear_modulus
+    from femld.scene import SimpleShear
+
+    spec = triangular_lattice(1.0, 4, 4, material=MAT, shear=SimpleShear(gamma=0.0))
+    sc = Scene.model_validate({"model": spec.model_dump()})
+    tab = oscillatory_moduli(sc, [1e-3, 1e-2], amplitude=1e-4, cycles=1, transient=1)
+    G0 = linear_modulus(spec)
+    assert abs(tab.G_storage[0] / G0 - 1) < 0.01, (tab.G_storage, G0)
+    assert abs(math.log(tab.G_loss[1] / tab.G_loss[0]) / math.log(10) - 1) < 0.02
