@@ -51,6 +51,10 @@ __all__ = [
 ]
 
 
+#: below this Metropolis acceptance the summary warns that the chain barely moves
+LOW_ACCEPTANCE = 0.05
+
+
 class NonFiniteError(FloatingPointError):
     """The state became NaN or infinite; ``result`` holds what was recorded before."""
 
@@ -492,8 +496,18 @@ class Simulation:
             "active_terms": list(model.terms),
             "femld_version": __version__,
         }
-        if self.warnings:
-            out["warnings"] = list(self.warnings)
+        warns = list(self.warnings)
         if r.state.accepted is not None and r.state.step > 0:
-            out["acceptance"] = float(r.state.accepted.mean() / r.state.step)
+            acc = float(r.state.accepted.mean() / r.state.step)
+            out["acceptance"] = acc
+            if acc < LOW_ACCEPTANCE:
+                # exact but stuck: the averages are those of the starting states
+                warns.append(
+                    f"acceptance {acc:.3f}: the Metropolis chain barely moves at dt = "
+                    f"{self.integrator.dt:g}, so the averages are little more than those of the "
+                    "starting states; lower integrator.dt (`femld validate` or --dt auto "
+                    "recommends one)"
+                )
+        if warns:
+            out["warnings"] = warns
         return out

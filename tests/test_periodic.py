@@ -488,3 +488,33 @@ def test_evaluators_follow_an_imposed_strain():
     np.testing.assert_allclose(m.x0, fresh.x0, atol=1e-15)
     with pytest.raises(ModelError, match="imposed strain"):
         cond.slow_residual(q[:, cond.slow])
+
+
+def test_a_stuck_metropolis_chain_is_warned_about():
+    from femld.api import build_simulation
+    from femld.networks import mikado
+    from femld.networks.paper import paper_material
+    from femld.scene import Scene, ThermalBath
+
+    spec = mikado(
+        9,
+        length=2.5,
+        box=(2.0, 2.0),
+        seed=1,
+        element_size=0.3,
+        periodic=True,
+        material=paper_material("ATP-120nm"),
+        bath=ThermalBath(kT=1.0, xi=1.0, noise="consistent"),
+    )
+    sc = Scene.model_validate(
+        {
+            "model": spec.model_dump(),
+            "integrator": {"type": "metropolis", "dt": 1e-2, "theta": 0.5},  # far too large
+            "run": {"t_end": 0.2, "ensemble": 2},
+            "observe": ["energy"],
+        }
+    )
+    sim = build_simulation(sc)
+    s = sim.run().summary
+    assert s["acceptance"] < 0.05
+    assert any(w.startswith("acceptance ") and "lower integrator.dt" in w for w in s["warnings"])

@@ -43,6 +43,9 @@ def cmd_run(args) -> int:
         print(f"femld: {e}\n  partial summary written to {dest}", file=sys.stderr)
         return 1
     dest = _write_summary(Path(args.out), res.summary)
+    for w in res.summary.get("warnings", []):
+        if w.startswith("acceptance "):  # known only at the end (the others printed at start)
+            _warn(w)
     if not args.quiet:
         s = res.summary
         print(f"{s['steps']} steps x ensemble {s['ensemble']} in {s['wall_s']:.2f} s")
