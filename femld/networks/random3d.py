@@ -124,8 +124,21 @@ __all__ = [
 
 
 # -- public API -----------------------------------------------------------------------------------
+class _Lines:
+    """``name: value`` lines of a dataclass's fields (what ``print(obj)`` shows)."""
+
+    def lines(self) -> list[str]:
+        return [
+            f"{k}: {v:.6g}" if isinstance(v, float) else f"{k}: {v}"
+            for k, v in asdict(self).items()
+        ]
+
+    def __str__(self) -> str:
+        return "\n".join(self.lines())
+
+
 @dataclass(frozen=True)
-class Generation3D:
+class Generation3D(_Lines):
     """What the 3D generator found, made and dropped (see :func:`random_network_3d`).
 
     Attributes
@@ -160,15 +173,6 @@ class Generation3D:
     n_skipped: int
     n_clusters: int
     n_percolating: int
-
-    def lines(self) -> list[str]:
-        return [
-            f"{k}: {v:.6g}" if isinstance(v, float) else f"{k}: {v}"
-            for k, v in asdict(self).items()
-        ]
-
-    def __str__(self) -> str:
-        return "\n".join(self.lines())
 
 
 def random_network_3d(
@@ -417,7 +421,7 @@ def closest_points(a0, a1, b0, b1) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
 
 
 @dataclass(frozen=True)
-class NetworkStats3D:
+class NetworkStats3D(_Lines):
     """Size, connectivity and density of a periodic 3D network spec (:func:`network_stats_3d`).
 
     Attributes
@@ -469,16 +473,6 @@ class NetworkStats3D:
     mean_crosslink_spacing: float
     mean_segment_length: float
     min_element_length: float
-
-    def lines(self) -> list[str]:
-        """``name: value`` lines (what ``print(stats)`` shows)."""
-        return [
-            f"{k}: {v:.6g}" if isinstance(v, float) else f"{k}: {v}"
-            for k, v in asdict(self).items()
-        ]
-
-    def __str__(self) -> str:
-        return "\n".join(self.lines())
 
 
 def network_stats_3d(spec: ModelSpec) -> NetworkStats3D:
