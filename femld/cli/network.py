@@ -159,17 +159,7 @@ def cmd_network(args) -> int:
 
         shear = SimpleShear(gamma=0.0)
         if args.kind == "mikado":
-            spec = mikado(
-                args.filaments,
-                length=args.length,
-                box=tuple(args.box),
-                seed=args.seed,
-                polydispersity=args.polydispersity,
-                element_size=args.element_size,
-                material=_material(args),
-                prune=not args.no_prune,
-                shear=shear,
-            )
+            spec = mikado(**_mikado_options(args), shear=shear)
         else:
             spec = triangular_lattice(
                 spacing=args.spacing,
@@ -197,6 +187,20 @@ def cmd_network(args) -> int:
     return 0
 
 
+def _mikado_options(args) -> dict:
+    """The :func:`femld.networks.mikado` arguments the command line gives, box or cell."""
+    return {
+        "n_filaments": args.filaments,
+        "length": args.length,
+        "box": tuple(args.box),
+        "seed": args.seed,
+        "polydispersity": args.polydispersity,
+        "element_size": args.element_size,
+        "material": _material(args),
+        "prune": not args.no_prune,
+    }
+
+
 def _periodic_spec(args):
     """The periodic network of ``femld network mikado|lattice --periodic``."""
     from ..networks.lattice import periodic_triangular_lattice
@@ -205,16 +209,7 @@ def _periodic_spec(args):
     if args.kind == "mikado":
         try:
             spec = mikado(
-                args.filaments,
-                length=args.length,
-                box=tuple(args.box),
-                seed=args.seed,
-                polydispersity=args.polydispersity,
-                element_size=args.element_size,
-                material=_material(args),
-                prune=not args.no_prune,
-                keep_dangling=not args.prune_dangling,
-                periodic=True,
+                **_mikado_options(args), keep_dangling=not args.prune_dangling, periodic=True
             )
         except ValueError as e:
             raise SceneError(f"femld network mikado --periodic: {e}") from None
