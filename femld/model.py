@@ -197,6 +197,15 @@ class Model:
         element_nodes = np.concatenate(conn)
         pc = spec.periodic
         box = None if pc is None else np.asarray(pc.lengths, float)
+        if pc is not None and pc.rigid_modes == "brownian":
+            xi_ax = spec.bath.xi_axial if spec.bath is not None else 0.0
+            if xi_ax == 0.0:
+                raise ModelError(
+                    "model.periodic.rigid_modes: brownian leaves the rigid motions to the "
+                    "drag, but without bath.xi_axial the axial DOFs have none (they are "
+                    "condensed as fast, and a free sliding or turning motion makes that "
+                    "condensation singular); give bath.xi_axial > 0 or rigid_modes: pinned"
+                )
         if pc is not None and linear:
             raise ModelError(
                 "model.periodic needs material.EA: the images of a periodic cell are joined "
@@ -410,7 +419,8 @@ class Model:
             import scipy.sparse.csgraph as csg
 
             _, labels = csg.connected_components(g, directed=False)
-            for lab in np.unique(labels):
+            brownian = spec.periodic.rigid_modes == "brownian"
+            for lab in [] if brownian else np.unique(labels):
                 members = np.flatnonzero(labels == lab)
                 if not np.any(fixed_t[members]):
                     fixed_t[members[0]] = True
@@ -503,7 +513,8 @@ class Model:
         if geo is not None:
             terms.append(
                 f"periodic cell {'x'.join(f'{v:g}' for v in box)} (Lees-Edwards, "
-                f"gamma = {geo.gamma:g})"
+                f"gamma = {geo.gamma:g}"
+                + (", Brownian rigid modes)" if spec.periodic.rigid_modes == "brownian" else ")")
             )
         if np.any(x0 != 0.0) and geo is None:
             terms.append("prescribed displacements")
@@ -529,8 +540,15 @@ class Model:
         )
         if shear is not None:
             model._check_load_path()
-        model.check_constrained()
+        if not model.brownian:
+            model.check_constrained()
         return model
+
+    @property
+    def brownian(self) -> bool:
+        """True when the rigid motions are left free to the drag (``rigid_modes: brownian``):
+        the stiffness is singular along them, the drag is not."""
+        return self.spec.periodic is not None and self.spec.periodic.rigid_modes == "brownian"
 
     # -- imposed strain -----------------------------------------------------------------------
     @property

@@ -337,12 +337,19 @@ class PeriodicCell(_Frozen):
     holds the displacement relative to the affine field ``gamma (y - y0) e_x`` (the solvent is
     sheared affinely, so the drag acts on the non-affine motion only).  The rigid translation
     of each connected cluster is fixed at its first node (energy, forces and stress are
-    translation invariant, so no measured quantity changes).
+    translation invariant, so no measured quantity changes): ``rigid_modes: pinned``, the
+    default.  ``rigid_modes: brownian`` fixes nothing: the rigid translations (and the
+    rotations of clusters that do not wrap around the cell, such as free filaments in a
+    suspension) diffuse under the drag, as they do in a solvent.  A pinned node holds its
+    filament still relative to the affine flow, a local defect in the dynamics of a free or
+    self-closing filament; ``brownian`` leaves none.  It needs drag on every DOF
+    (``bath.xi_axial > 0``); static solves regularise the free modes.
     """
 
     box: list[PositiveFinite] = Field(min_length=2, max_length=3)
     gamma: Finite = 0.0
     origin: list[Finite] | None = None
+    rigid_modes: Literal["pinned", "brownian"] = "pinned"
 
     @property
     def lengths(self) -> list[float]:

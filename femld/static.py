@@ -67,7 +67,7 @@ def solve_static(model, q0=None, tol: float = 1e-10, max_iter: int = 50) -> Stat
         rn = np.linalg.norm(r)
         if rn <= tol * scale:
             return StaticResult(q, it - 1, float(rn))
-        dq = spla.spsolve(tangent_stiffness(model, q), r)
+        dq = spla.spsolve(_newton_matrix(model, q), r)
         E0 = total_energy(model, q)
         alpha = 1.0
         while alpha > 1e-6:
@@ -92,6 +92,18 @@ def solve_static(model, q0=None, tol: float = 1e-10, max_iter: int = 50) -> Stat
     raise ConvergenceError(
         f"Newton did not converge in {max_iter} iterations (residual {rn:.3g}, scale {scale:.3g})"
     )
+
+
+def _newton_matrix(model, q):
+    """The tangent, shifted by ``1e-12 max|K_ii|`` where the rigid motions are free
+    (``rigid_modes: brownian``): the residual of a translation-invariant energy has no
+    component along them, so the shift only keeps the factorisation regular."""
+    K = tangent_stiffness(model, q)
+    if getattr(model, "brownian", False):
+        import scipy.sparse as sp
+
+        K = K + 1e-12 * float(np.abs(K.diagonal()).max()) * sp.identity(K.shape[0], format="csr")
+    return K.tocsc()
 
 
 #: free DOFs up to which athermal equilibria are checked for stability (dense eigenvalues)

@@ -412,8 +412,12 @@ def test_modulus_at_a_strained_state_is_the_differential_one():
         ({"supports": [{"type": "hinge", "filament": "b0_0", "at": 0}]}, "face of the periodic"),
         ({"shear": {"gamma": 0.01}}, "exclude each other"),
         ({"periodic": {"box": [4.0, 3.4, 2.0]}}, "one cell length per axis"),
+        (
+            {"periodic": {"box": [4.0, 3.4641016151377544], "rigid_modes": "brownian"}},
+            "bath.xi_axial",
+        ),
     ],
-    ids=["small-box", "support-on-face", "with-shear", "box-dimension"],
+    ids=["small-box", "support-on-face", "with-shear", "box-dimension", "brownian-no-drag"],
 )
 def test_bad_periodic_scenes_exit_2_with_one_message(tmp_path, capsys, change, words):
     from femld.cli import main as femld_cli
@@ -518,3 +522,93 @@ def test_a_stuck_metropolis_chain_is_warned_about():
     s = sim.run().summary
     assert s["acceptance"] < 0.05
     assert any(w.startswith("acceptance ") and "lower integrator.dt" in w for w in s["warnings"])
+
+
+# -- rigid_modes: brownian ------------------------------------------------------------------------
+def test_brownian_rigid_modes_change_no_static_result():
+    """Without the pinned node the model keeps its translations (two more DOFs in 2D); the
+    regularised Newton solve reaches the same sheared equilibrium: energy and stress agree with
+    the pinned model to 1e-8."""
+    from femld.scene import ThermalBath
+
+    bath = ThermalBath(kT=1e-3, xi=1.0, xi_axial=1.0)
+    pin = lattice(5, 6, jitter=0.25, seed=3, gamma=0.04, bath=bath)
+    spec = periodic_triangular_lattice(
+        1.0, 5, 6, material=MAT, jitter=0.25, seed=3, gamma=0.04, bath=bath
+    )
+    d = spec.model_dump()
+    d["periodic"]["rigid_modes"] = "brownian"
+    free = Model.from_spec(ModelSpec.model_validate(d))
+    assert free.brownian and not pin.brownian and len(free.periodic.pinned) == 0
+    assert free.n_red == pin.n_red + 2
+    assert any("Brownian rigid modes" in t for t in free.terms)
+    qa, qb = solve_static(pin, tol=1e-13).q, solve_static(free, tol=1e-13).q
+    Ea = float(total_energy(pin, qa[None])[0])
+    Eb = float(total_energy(free, qb[None])[0])
+    sa = stress_tensor(pin, pin.full(qa)[None])[0]
+    sb = stress_tensor(free, free.full(qb)[None])[0]
+    assert abs(Eb / Ea - 1) < 1e-8, (Ea, Eb)
+    assert np.abs(sb - sa).max() < 1e-8 * np.abs(sa).max(), (sa, sb)
+
+
+def _free_filament(modes: str, kT=0.01, ensemble=256):
+    from femld.scene import Scene
+
+    return Scene.model_validate(
+        {
+            "model": {
+                "dimension": 2,
+                "element_options": {"frame": "corotational"},
+                "bath": {"kT": kT, "xi": 1.0, "xi_axial": 1.0, "noise": "consistent"},
+                "filaments": [
+                    {
+                        "id": "f",
+                        "points": [[0.2, 0.3], [0.9, 1.0]],
+                        "n_elements": 4,
+                        "material": {"EI": 1.0, "EA": 1e4},
+                    }
+                ],
+                "periodic": {"box": [1.0, 1.0], "rigid_modes": modes},
+            },
+            "integrator": {"type": "implicit", "dt": 0.01, "theta": 0.5},
+            "run": {"t_end": 0.5, "ensemble": ensemble, "seed": 11, "start": "reference"},
+        }
+    )
+
+
+def test_a_free_filament_diffuses_with_its_total_drag():
+    """rigid_modes: brownian on a free filament: the drag-weighted centre ``a = t^T C u / t^T C
+    t`` (t a unit translation) is the translation mode, C-orthogonal to every other mode, so it
+    diffuses exactly with ``<a^2> = 2 kT t / (xi L)`` per direction (isotropic drag).  256
+    members, both directions: within 3 SE (SE 6 %, capped at 8 %)."""
+    from femld.api import build_integrator
+    from femld.integrators.base import State
+
+    sc = _free_filament("brownian")
+    m = sc.compile()
+    integ = build_integrator(m, sc.integrator)
+    # the fast-axial shortcut (axial relaxation far below dt) must not apply: sliding is free
+    el = m.elements
+    assert np.min(el.length**2 / (4 * el.EA)) < 1e-3 * sc.integrator.dt  # it would otherwise
+    assert len(integ.algebraic_axial) == 0
+    B, steps = sc.run.ensemble, 50
+    st = State.initial(m, B, 11)
+    for _ in range(steps):
+        st = integ.step(st)
+    nd = m.node_dofs
+    C = m.C
+    L = float(np.hypot(0.7, 0.7))
+    msd = []
+    for axis in (0, 1):
+        e = np.zeros(m.n_full)
+        e[np.arange(len(m.X)) * nd + axis] = 1.0
+        t = m.P.T @ e
+        a = (st.q @ (C @ t)) / float(t @ (C @ t))
+        msd.append(a**2)
+    msd = np.concatenate(msd)
+    expect = 2 * m.bath.kT * steps * sc.integrator.dt / (1.0 * L)
+    se = msd.std(ddof=1) / math.sqrt(len(msd))
+    assert se < 0.08 * expect, (se, expect)  # upper bound on the error bar
+    assert abs(msd.mean() - expect) < 3 * se, (
+        f"<a^2> = {msd.mean():.4g} +- {se:.2g}, expected 2 kT t / (xi L) = {expect:.4g}"
+    )

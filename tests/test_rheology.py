@@ -205,3 +205,91 @@ def test_plate_protocol_storage_modulus_tends_to_the_box_modulus():
     G0 = linear_modulus(spec)
     assert abs(tab.G_storage[0] / G0 - 1) < 0.01, (tab.G_storage, G0)
     assert abs(math.log(tab.G_loss[1] / tab.G_loss[0]) / math.log(10) - 1) < 0.02
+
+
+# -- the subtraction technique, the start and the bounds guard ------------------------------------
+def thermal_lattice(ensemble, seed):
+    bath = ThermalBath(kT=1e-3, xi=1.0, noise="consistent")
+    return lattice_scene(
+        bath,
+        {"type": "implicit", "dt": 0.002, "theta": 0.5},
+        {"t_end": 1.0, "ensemble": ensemble, "seed": seed},
+    )
+
+
+def test_subtraction_keeps_the_mean_and_cuts_the_error_bar():
+    """Paired +gamma_0 / -gamma_0 runs with common noise (32 members, kT = 1e-3, omega = 30):
+    the half difference agrees with the plain estimate within 3 combined SE and its SE is at
+    least 5x smaller (measured 9x for G', 17x for G''); both SE are capped."""
+    sc = thermal_lattice(32, 5)
+    kw = dict(amplitude=0.03, cycles=4, transient=1, steps_per_cycle=100)
+    plain = oscillatory_moduli(sc, [30.0], **kw).rows()[0]
+    sub = oscillatory_moduli(sc, [30.0], subtraction=True, **kw)
+    assert sub.info["subtraction"] is True
+    sub = sub.rows()[0]
+    for key in ("G_storage", "G_loss"):
+        se_p, se_s = plain[f"{key}_sem"], sub[f"{key}_sem"]
+        assert 0 < se_s < se_p / 5, (key, se_p, se_s)
+        assert se_p < 0.01 * plain["G_storage"], (key, se_p)  # upper bound on the error bar
+        se = math.hypot(se_p, se_s)
+        assert abs(plain[key] - sub[key]) < 3 * se, (
+            f"{key}: plain {plain[key]:.5g} +- {se_p:.2g}, subtraction {sub[key]:.5g} +- "
+            f"{se_s:.2g}: more than 3 combined standard errors apart"
+        )
+
+
+def test_subtraction_at_zero_temperature_is_the_odd_response():
+    """Without noise the half difference is the odd part of the response: the exact spectrum
+    to the same 1e-3 as the plain run (even orders of the drive cancel exactly)."""
+    sc = lattice_scene()
+    ex = linear_spectrum(sc.compile(), [3.0])[0]
+    tab = oscillatory_moduli(sc, [3.0], amplitude=1e-2, cycles=1, transient=2, subtraction=True)
+    assert abs(tab.G_storage[0] / ex.real - 1) < 1e-3 and abs(tab.G_loss[0] / ex.imag - 1) < 2e-3
+
+
+def test_start_states_and_burn_in_are_used():
+    """``start`` replaces the draw (its shape is checked); a burn-in at theta = 1 keeps the
+    moduli within 3 SE of the run without it."""
+    sc = thermal_lattice(8, 7)
+    m = sc.compile()
+    kw = dict(amplitude=0.03, cycles=2, transient=1, steps_per_cycle=100, subtraction=True)
+    with pytest.raises(ModelError, match="start has shape"):
+        oscillatory_moduli(sc, [30.0], start=np.zeros((3, m.n_red)), **kw)
+    a = oscillatory_moduli(sc, [30.0], start=np.zeros((8, m.n_red)), **kw).rows()[0]
+    b = oscillatory_moduli(sc, [30.0], start=np.zeros((8, m.n_red)), burn_in=1.0, **kw).rows()[0]
+    for key in ("G_storage", "G_loss"):
+        se = math.hypot(a[f"{key}_sem"], b[f"{key}_sem"])
+        assert 0 < se < 0.01 and abs(a[key] - b[key]) < 3 * se, (key, a, b)
+    with pytest.raises(ModelError, match="burn-in"):
+        oscillatory_moduli(sc, [30.0], burn_in=-1.0)
+
+
+def test_a_diverging_driven_run_stops_at_its_bounds(monkeypatch):
+    """A step that runs away but stays finite (here: an integrator that adds 10 model sizes per
+    step) is stopped once per cycle with the omega, step, member and bound named, instead of
+    turning into moduli of any size."""
+    from femld.integrators.implicit import Implicit
+
+    real = Implicit.step
+
+    def runaway(self, state):
+        new = real(self, state)
+        return type(new)(q=new.q + 10.0, t=new.t, step=new.step, rng=new.rng, extra=new.extra)
+
+    monkeypatch.setattr(Implicit, "step", runaway)
+    with pytest.raises(RuntimeError, match=r"physical bounds by step 100 .*member 0"):
+        oscillatory_moduli(
+            thermal_lattice(2, 1), [30.0], cycles=1, transient=1, steps_per_cycle=100
+        )
+
+
+def test_rheology_cli_subtraction_flag(tmp_path, capsys):
+    p = tmp_path / "lat.yaml"
+    p.write_text(thermal_lattice(4, 2).to_yaml())
+    out = tmp_path / "out"
+    args = ["rheology", str(p), "--omega", "30", "--amplitude", "0.03", "--cycles", "1"]
+    assert femld_cli([*args, "--subtraction", "--out", str(out), "--quiet"]) == 0
+    js = json.loads((out / "moduli.json").read_text())
+    assert js["subtraction"] is True and js["rows"][0]["G_storage_sem"] > 0
+    assert femld_cli([*args, "--burn-in", "-1", "--out", str(out)]) == 2
+    assert "--burn-in" in capsys.readouterr().err

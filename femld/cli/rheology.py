@@ -5,6 +5,9 @@ gamma_0 sin(omega t)`` through the Lees--Edwards offset of a periodic scene (``m
 or through the plate of a ``model.shear`` scene, runs whole cycles after the transient and
 writes ``DIR/moduli.csv`` and ``DIR/moduli.json`` (columns ``omega, G_storage, G_loss,
 G_storage_sem, G_loss_sem, method``) and ``DIR/moduli.png`` (log-log, 1 SE error bars).
+``--subtraction`` runs each member twice, at ``+gamma_0`` and ``-gamma_0`` with the same
+noise, and projects the half difference: the thermal stress cancels, the error bars shrink
+10-20x on thermal networks.  ``--burn-in T`` first relaxes the start for a time ``T``.
 ``--method green-kubo`` (periodic, thermal scenes) takes the moduli from the equilibrium stress
 autocorrelation instead, ``--method both`` does both.  At zero temperature the drag gives G''.
 See :mod:`femld.networks.rheology` for the estimators and their errors.
@@ -29,6 +32,8 @@ def cmd_rheology(args) -> int:
         raise SceneError(f"scene file {args.scene!r} does not exist; give a scene YAML file")
     scene = Scene.from_yaml(path)
     omegas = parse_omegas(args.omega)
+    if not (args.burn_in >= 0 and args.burn_in < float("inf")):
+        raise SceneError(f"--burn-in {args.burn_in}: give a time >= 0")
     for name, v, lo in (
         ("--cycles", args.cycles, 1),
         ("--transient", args.transient, 0),
@@ -54,6 +59,8 @@ def cmd_rheology(args) -> int:
             transient=args.transient,
             steps_per_cycle=args.steps_per_cycle,
             progress=progress,
+            subtraction=args.subtraction,
+            burn_in=args.burn_in,
         )
     if args.method in ("green-kubo", "both"):
         gk = green_kubo_moduli(scene, omegas, every=args.every, progress=progress)
@@ -110,6 +117,18 @@ def add_rheology_command(sub) -> None:
     )
     p.add_argument(
         "--every", type=int, default=1, help="Green-Kubo: sample the stress every N steps"
+    )
+    p.add_argument(
+        "--subtraction",
+        action="store_true",
+        help="oscillatory: run each member at +amplitude and -amplitude with the same noise and "
+        "project the half difference (same mean, error bars 10-20x smaller, twice the cost)",
+    )
+    p.add_argument(
+        "--burn-in",
+        type=float,
+        default=0.0,
+        help="oscillatory: time of implicit theta = 1 dynamics (200 steps) before the drive",
     )
     p.add_argument("--quiet", action="store_true", help="print nothing but warnings")
     p.set_defaults(fn=cmd_rheology, command="rheology")

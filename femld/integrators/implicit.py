@@ -167,10 +167,12 @@ class Implicit(Integrator):
         self._fe = ForceEvaluator(model)
         self._ta = TangentAssembler(model)
         fast = model.fast_axial
-        if len(fast) == 0 and len(model.axial_dofs):
+        if len(fast) == 0 and len(model.axial_dofs) and not getattr(model, "brownian", False):
             # finite axial drag whose relaxation time xi_ax dx^2 / (4 EA) is below 1e-3 dt:
             # the axial motion is instantaneous on the scale of the step, so it is solved as
-            # equilibrium (the fast-axial limit), exactly as for xi_axial = 0
+            # equilibrium (the fast-axial limit), exactly as for xi_axial = 0.  Not with
+            # Brownian rigid modes: sliding along itself costs a free filament no energy, so
+            # its axial drag sets a slow mode (and the affine stretch of a suspension)
             el = model.elements
             tau_ax = (model.bath.xi_axial if model.bath else 0.0) * np.min(
                 el.length**2 / (4.0 * el.EA)

@@ -37,6 +37,7 @@ estimates.  Both methods agree within their error bars on the exact sampler's dy
 
 from __future__ import annotations
 
+import copy
 import csv
 import json
 import math
@@ -256,8 +257,24 @@ def oscillatory_moduli(
     steps_per_cycle: int = 200,
     progress: Callable[[str], None] | None = None,
     strict_integrator: bool = True,
+    subtraction: bool = False,
+    burn_in: float = 0.0,
+    burn_in_steps: int = 200,
+    start: np.ndarray | None = None,
 ) -> ModuliTable:
     """G', G'' from imposed ``gamma_0 sin(omega t)`` (see the module docstring).
+
+    ``subtraction=True`` runs every member twice from the same state with the same noise,
+    driven by ``+gamma_0`` and ``-gamma_0``, and projects ``(s_+ - s_-) / 2`` (the subtraction
+    technique of Ciccotti, Jacucci & McDonald 1979).  Its mean is the same linear response
+    (even orders of the drive cancel exactly), but the thermal stress, identical in both
+    runs to first order, cancels too: the error bar shrinks from the fluctuation--dissipation
+    floor ``S_s(omega) = 2 kT G''(omega) / (V omega)`` to the spread of the members' own
+    responses, at twice the cost per member.  ``burn_in`` (time) first runs ``implicit``
+    theta = 1 at ``dt = burn_in / burn_in_steps`` at the starting strain, for modes slower
+    than the start draw covers (a prestressed or buckled start); the fast modes it leaves
+    off equilibrium relax within the ``transient`` cycles.  ``start`` (B, n_red) replaces the
+    scene's start draw (states prepared elsewhere, e.g. a previous run's final states).
 
     The run uses the ``implicit`` integrator: the scene's, or, where the scene gives another
     one (``metropolis`` samples equilibrium only; a driven protocol has no stationary
@@ -295,6 +312,8 @@ def oscillatory_moduli(
         raise ModelError(f"--amplitude {amplitude}: give a positive strain amplitude, e.g. 1e-3")
     if cycles < 1 or transient < 0 or steps_per_cycle < 8:
         raise ModelError("cycles >= 1, transient >= 0 and steps_per_cycle >= 8 are needed")
+    if not (burn_in >= 0 and math.isfinite(burn_in)) or burn_in_steps < 1:
+        raise ModelError(f"--burn-in {burn_in}: give a time >= 0 (and burn_in_steps >= 1)")
     nyq = math.pi / spec.dt
     if np.any(omegas > nyq):
         raise ModelError(
@@ -319,9 +338,29 @@ def oscillatory_moduli(
         dt = 2 * math.pi / (w * N)
         integ = build_integrator(model, spec.model_copy(update={"dt": dt}))
         q0 = None
-        if run is not None and model.bath is not None:
+        if start is not None:
+            q0 = np.array(start, float)
+            if q0.shape != (B, model.n_red):
+                raise ModelError(
+                    f"start has shape {q0.shape}; give (run.ensemble, n_red) = ({B}, "
+                    f"{model.n_red}) states"
+                )
+        elif run is not None and model.bath is not None:
             q0 = initial_states(model, run.model_copy(update={"ensemble": B}))
         st = State.initial(model, B, seed + k, q0=q0)
+        if burn_in > 0:
+            st = _burn_in(model, spec, st, burn_in, burn_in_steps, w)
+        # the subtraction twin: its own model (the strain is a model property), the same
+        # state and the same random stream, driven with the opposite sign
+        twin = None
+        if subtraction:
+            model_m = scene.compile()
+            integ_m = build_integrator(model_m, spec.model_copy(update={"dt": dt}))
+            st_m = State(q=st.q.copy(), t=st.t, step=st.step, rng=copy.deepcopy(st.rng))
+            fast_m = FastEquilibrium(model_m, model_m.fast_axial) if len(model.fast_axial) else None
+            s_of_m = conjugate_stress(model_m)[0]
+            twin = [model_m, integ_m, st_m, fast_m]
+        bounds = _bounds(model, st.q)
         n_meas = cycles * N
         s = np.empty((n_meas, B))
         tt = np.empty(n_meas)
@@ -334,15 +373,15 @@ def oscillatory_moduli(
         # gamma(t_{n+1}) after it, where the stress is measured.
         fast = FastEquilibrium(model, model.fast_axial) if len(model.fast_axial) else None
         for n in range(n_total):
+            t = (n + 1) * dt
+            d_mid = amplitude * math.sin(w * (n + theta) * dt)  # the step's forcing strain
+            d_end = amplitude * math.sin(w * t)
             try:
-                model.impose_strain(g_start + amplitude * math.sin(w * (n + theta) * dt))
-                if fast is not None:
-                    st = replace(st, q=fast.solve(st.q)[0])
-                st = integ.step(st)
-                t = (n + 1) * dt
-                model.impose_strain(g_start + amplitude * math.sin(w * t))
-                if fast is not None:
-                    st = replace(st, q=fast.solve(st.q)[0])
+                st = _driven_step(model, integ, fast, st, g_start + d_mid, g_start + d_end)
+                if twin is not None:
+                    twin[2] = _driven_step(
+                        twin[0], twin[1], twin[3], twin[2], g_start - d_mid, g_start - d_end
+                    )
             except ConvergenceError as e:
                 raise ConvergenceError(
                     f"oscillatory shear at omega = {w:.4g}, step {n + 1} of {n_total} (t = "
@@ -351,8 +390,15 @@ def oscillatory_moduli(
             if n + 1 > transient * N:
                 j = n + 1 - transient * N - 1
                 s[j] = s_of(st.q)
+                if twin is not None:
+                    s[j] = 0.5 * (s[j] - s_of_m(twin[2].q))
                 tt[j] = t
-            if not np.all(np.isfinite(st.q)):
+            if (n + 1) % N == 0 or n + 1 == n_total:
+                for state in (st,) if twin is None else (st, twin[2]):
+                    _check_bounds(model, state.q, bounds, w, n + 1, t)
+            if not np.all(np.isfinite(st.q)) or (
+                twin is not None and not np.all(np.isfinite(twin[2].q))
+            ):
                 raise RuntimeError(
                     f"oscillatory shear at omega = {w:.4g}: the state went non-finite at step "
                     f"{n + 1} (t = {(n + 1) * dt:.4g}); lower integrator.dt"
@@ -384,11 +430,87 @@ def oscillatory_moduli(
             "transient": transient,
             "steps_per_cycle": steps_per_cycle,
             "ensemble": B,
+            "subtraction": bool(subtraction),
+            "burn_in": burn_in,
             "stress_unit": unit,
             "warnings": warns,
         }
     )
     return table
+
+
+def _driven_step(model: Model, integ, fast, st: State, g_mid: float, g_end: float) -> State:
+    """One step under the strain ``g_mid`` (its forcing time), ending at ``g_end``."""
+    model.impose_strain(g_mid)
+    if fast is not None:
+        st = replace(st, q=fast.solve(st.q)[0])
+    st = integ.step(st)
+    model.impose_strain(g_end)
+    if fast is not None:
+        st = replace(st, q=fast.solve(st.q)[0])
+    return st
+
+
+def _bounds(model: Model, q: np.ndarray) -> tuple[float, float | None]:
+    """The physical bounds of :class:`femld.simulation.Simulation`, from the start ``q``:
+    a displacement of 100 model sizes, the starting energy plus ``100 n_dof kT``."""
+    from ..assembly import total_energy
+    from ..simulation import Simulation
+
+    size = float(np.ptp(model.X, axis=0).max()) if len(model.X) > 1 else 1.0
+    E = None
+    if model.bath is not None:
+        kT = float(model.bath.kT)
+        E = float(np.max(total_energy(model, q))) + Simulation.ENERGY_BOUND_KT * model.n_red * kT
+    return Simulation.DISPLACEMENT_BOUND * size, E
+
+
+def _check_bounds(model: Model, q, bounds, w: float, n: int, t: float) -> None:
+    """Stop a driven run whose state left its bounds (a diverging step often stays finite
+    for a long while, and its moduli would be garbage of any size)."""
+    from ..assembly import total_energy
+
+    x_bound, E_bound = bounds
+    nd = model.node_dofs
+    trans = np.asarray(model.elements.translation_dofs)
+    du = (model.full(q) - model.x0).reshape(len(q), -1, nd)[:, :, trans]
+    u = np.abs(du).max(axis=(1, 2))
+    what = None
+    if np.any(u > x_bound):
+        b = int(np.argmax(u))
+        what = f"member {b}: a displacement of {u[b]:.3g} exceeds 100 model sizes ({x_bound:.3g})"
+    elif E_bound is not None:
+        E = total_energy(model, q)
+        if np.any(E > E_bound):
+            b = int(np.argmax(E))
+            what = (
+                f"member {b}: energy {E[b]:.4g} above the bound {E_bound:.4g} (starting energy "
+                "+ 100 n_dof kT)"
+            )
+    if what is not None:
+        raise RuntimeError(
+            f"oscillatory shear at omega = {w:.4g}: the state left its physical bounds by step "
+            f"{n} (t = {t:.4g}), {what}; the implicit step is unstable for this model at this "
+            "dt: raise --steps-per-cycle or lower integrator.dt; no moduli were written"
+        )
+
+
+def _burn_in(model: Model, spec: IntegratorSpec, st: State, T: float, n: int, w: float) -> State:
+    """``n`` steps of implicit theta = 1 over time ``T`` at the starting strain."""
+    bounds = _bounds(model, st.q)
+    opts = {**spec.options, "theta": 1.0}
+    integ = build_integrator(model, IntegratorSpec(type="implicit", dt=T / n, **opts))
+    try:
+        for _ in range(n):
+            st = integ.step(st)
+    except ConvergenceError as e:
+        raise ConvergenceError(
+            f"burn-in before omega = {w:.4g} (dt = {T / n:.4g}): {e}; raise burn_in_steps"
+        ) from None
+    if not np.all(np.isfinite(st.q)):
+        raise RuntimeError(f"burn-in before omega = {w:.4g}: the state went non-finite")
+    _check_bounds(model, st.q, bounds, w, n, T)
+    return State(q=st.q, t=0.0, step=0, rng=st.rng)
 
 
 def _born(model: Model, q: np.ndarray, b: np.ndarray) -> np.ndarray:
