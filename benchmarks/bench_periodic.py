@@ -32,8 +32,10 @@ standard errors fix the one constant of the fluctuation-dissipation estimate
 thermal run, each frequency with the cycles that estimate asks for a relative standard error
 <= 5 % of G' and G'' (x 1.3 margin).  Where the projected wall time exceeds the budget
 (330 s), fewer cycles are run and the standard errors are extrapolated by sqrt(cycles run /
-cycles planned), labelled as such.  The Green-Kubo cost is projected from the slowest
-relaxation time (not run).
+cycles planned), labelled as such.  Then the same curve by the subtraction technique
+(``subtraction=True``: B = 2 members, each run at +gamma_0 and -gamma_0 with common noise, one
+cycle after one), whose error bars the thermal stress no longer sets.  The Green-Kubo cost is
+projected from the slowest relaxation time (not run).
 
 Every BLAS call runs on one thread (``threadpoolctl``), as on the shared 2-core machine the
 numbers were taken on.  Writes a CSV, a markdown report (the printed tables and what was
@@ -592,6 +594,59 @@ def part_b(quick: bool, say: Report) -> tuple[list[dict], dict]:
         ],
         table,
     )
+    # the same curve by the subtraction technique: B_sub members, each run at +amplitude and
+    # -amplitude with common noise, one cycle after one
+    B_sub = 2
+    t_sub = 0.0
+    table = []
+    for k, (w, g) in enumerate(zip(omegas, G_ex, strict=True)):
+        sc = Scene(
+            model=spec, integrator=integ_th, run=RunSpec(t_end=1.0, ensemble=B_sub, seed=200 + k)
+        )
+        t0 = time.perf_counter()
+        tab = oscillatory_moduli(
+            sc, [w], amplitude=amp, cycles=1, transient=transient, subtraction=True
+        )
+        wall = time.perf_counter() - t0
+        t_sub += wall
+        gp, gpp = tab.G_storage[0], tab.G_loss[0]
+        sp, spp = tab.G_storage_sem[0], tab.G_loss_sem[0]
+        rows.append(
+            dict(
+                part="B",
+                case="thermal oscillatory, subtraction",
+                omega=w,
+                G_storage=gp,
+                G_loss=gpp,
+                G_storage_sem=sp,
+                G_loss_sem=spp,
+                G_storage_exact=g.real,
+                G_loss_exact=g.imag,
+                amplitude=amp,
+                B=B_sub,
+                cycles=1,
+                wall_s=wall,
+                rel_se_storage=sp / abs(gp),
+                rel_se_loss=spp / abs(gpp),
+            )
+        )
+        table.append(
+            [
+                f"{w:.3g}",
+                f"{gp:.4g} +- {sp:.2g}",
+                f"{gpp:.4g} +- {spp:.2g}",
+                f"{sp / abs(gp):.2%}",
+                f"{spp / abs(gpp):.2%}",
+                f"{wall:.1f}",
+            ]
+        )
+    say(
+        f"thermal oscillatory_moduli with subtraction=True (B = {B_sub}, +-{amp} with common "
+        f"noise, 1 cycle after {transient}): {t_sub:.1f} s\n"
+    )
+    say.table(["omega", "G' +- SE", "G'' +- SE", "SE/G'", "SE/G''", "wall [s]"], table)
+    sub = [r for r in rows if r["case"] == "thermal oscillatory, subtraction"]
+    worst_sub = max(max(r["rel_se_storage"], r["rel_se_loss"]) for r in sub)
     th = [r for r in rows if r["case"] == "thermal oscillatory"]
     planned_total = sum(r["wall_planned_s"] for r in th)
     worst = max(
@@ -628,6 +683,9 @@ def part_b(quick: bool, say: Report) -> tuple[list[dict], dict]:
         t_ath=t_ath,
         t_pilot=t_pilot,
         t_thermal=t_th,
+        t_sub=t_sub,
+        worst_sub=worst_sub,
+        B_sub=B_sub,
         planned_total=planned_total,
         reduced=reduced,
         worst=worst,
@@ -694,6 +752,18 @@ def plot(rows_a, rows_b, info_b, path):
             color=col,
             capsize=3,
             label=f"{name} oscillatory, kT = 1" + (" (SE extrapolated)" if ext else ""),
+        )
+    sub = [r for r in rows_b if r["case"] == "thermal oscillatory, subtraction"]
+    for key, col, name in (("storage", "C0", "G'"), ("loss", "C3", "G''")):
+        ax2.errorbar(
+            [r["omega"] * 1.08 for r in sub],
+            [r[f"G_{key}"] for r in sub],
+            yerr=[r[f"G_{key}_sem"] for r in sub],
+            fmt="s",
+            ms=3,
+            color=col,
+            capsize=2,
+            label=f"{name} subtraction, kT = 1, B = {info_b['B_sub']} (shifted x1.08)",
         )
     ax2.set_xlim(info_b["omegas"][0] / 10, info_b["omegas"][-1] * 10)
     shown = (w > info_b["omegas"][0] / 10) & (w < info_b["omegas"][-1] * 10)
@@ -797,6 +867,9 @@ def summary(rows_a, info_a, info_b, quick, wall) -> list[str]:
         f"Part B measures G', G'' at {len(b['omegas'])} frequencies on the paper's density in a "
         f"periodic cell: the exact T = 0 spectrum ({b['t_exact']:.2f} s), athermal oscillatory "
         f"shear against it ({b['t_ath']:.1f} s), a linearity check, and {thermal}. "
+        f"With the subtraction technique (each member at +-amplitude with common noise, "
+        f"B = {b['B_sub']}, one cycle) the same curve took {b['t_sub']:.0f} s with a largest "
+        f"relative SE of {b['worst_sub']:.1%}. "
         f"Thermal member-step: {b['member_step'] * 1e3:.2f} ms (per-member tangent; the shared "
         f"tangent with thermal members: {b['shared_note'][:70]}).",
     ]

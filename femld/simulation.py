@@ -63,6 +63,22 @@ class NonFiniteError(FloatingPointError):
         self.result = result
 
 
+def physical_bounds(model, q: np.ndarray) -> tuple[float, float | None]:
+    """Bounds a sane run stays within from the states ``q`` (B, n_red) on: a displacement of
+    :attr:`Simulation.DISPLACEMENT_BOUND` model sizes, and (thermal models) the largest
+    starting energy plus :attr:`Simulation.ENERGY_BOUND_KT` ``n_dof kT``.  Also used by the
+    driven runs of :mod:`femld.networks.rheology`."""
+    from .assembly import total_energy
+
+    size = float(np.ptp(model.X, axis=0).max()) if len(model.X) > 1 else 1.0
+    x_bound = Simulation.DISPLACEMENT_BOUND * max(size, 1e-300)
+    E_bound = None
+    if model.bath is not None:
+        E0 = float(np.max(total_energy(model, q)))
+        E_bound = E0 + Simulation.ENERGY_BOUND_KT * model.n_red * float(model.bath.kT)
+    return x_bound, E_bound
+
+
 class BoundsError(NonFiniteError):
     """The state left a physical bound (energy, displacement); ``result`` holds what was
     recorded before."""
@@ -414,15 +430,7 @@ class Simulation:
 
     def _set_bounds(self, state: State) -> None:
         """Physical bounds of the run (see :meth:`_check_bounds`)."""
-        from .assembly import total_energy
-
-        model = self.model
-        size = float(np.ptp(model.X, axis=0).max()) if len(model.X) > 1 else 1.0
-        self._x_bound = self.DISPLACEMENT_BOUND * max(size, 1e-300)
-        self._E_bound = None
-        if model.bath is not None:
-            E0 = float(np.max(total_energy(model, state.q)))
-            self._E_bound = E0 + self.ENERGY_BOUND_KT * model.n_red * float(model.bath.kT)
+        self._x_bound, self._E_bound = physical_bounds(self.model, state.q)
 
     def _check_bounds(self, old: State, new: State, times, result) -> None:
         """Stop a run whose state left its physical bounds: energy above the starting energy

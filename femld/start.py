@@ -13,7 +13,8 @@ burn-in only has to cover what the draw leaves out:
   anharmonic part of the distribution, of relative order ``kT / (barrier energy)``.  Modes of
   ``H`` without a meaningful Gaussian (zero or negative curvature, e.g. the rotation of a
   buckled filament about its axis in 3D, or a thermal amplitude above a tenth of the model's
-  size) are not drawn: the members start at ``q_0`` along them.
+  size, as the largest DOF excursion of the mode) are not drawn: the members start at ``q_0``
+along them.
 
 ``run.start: reference`` starts from :meth:`Model.initial_q` (the reference configuration, or
 the affinely sheared network of a ``model.shear: {start: affine}`` scene).  Without a bath
@@ -55,6 +56,14 @@ def _factor(H: np.ndarray, what: str) -> np.ndarray:
         ) from None
 
 
+def _largest_translation(model, S: np.ndarray, V: np.ndarray) -> np.ndarray:
+    """Largest nodal translation of each column of ``V`` (modes of the slow DOFs ``S``)."""
+    Vr = np.zeros((model.n_red, V.shape[1]))
+    Vr[S] = V
+    full = np.asarray(model.P @ Vr).reshape(len(model.X), model.node_dofs, V.shape[1])
+    return np.abs(full[:, list(model.elements.translation_dofs)]).max(axis=(0, 1))
+
+
 def equilibrium_start(model, ensemble: int, rng: np.random.Generator, q0=None) -> np.ndarray:
     """``ensemble`` states (B, n_red) drawn from the (Laplace) equilibrium; see module doc."""
     from .assembly import effective_hessian
@@ -85,8 +94,12 @@ def equilibrium_start(model, ensemble: int, rng: np.random.Generator, q0=None) -
     # zero or negative curvatures are left at q_0 for the sampler to explore.
     lam, V = np.linalg.eigh(0.5 * (H + H.T))
     size = float(np.ptp(model.X, axis=0).max()) if len(model.X) > 1 else 1.0
+    # the amplitude of a mode is its largest nodal translation sqrt(kT / lambda) max|P v|, not
+    # the DOF-space norm sqrt(kT / lambda): an extended mode spreads over all n DOFs (entries
+    # ~ (2 / n)^{1/2}), and the norm would refuse the long-wavelength modes of a long filament
+    amp = np.sqrt(kT / np.where(lam > 0, lam, np.inf))
     keep = (lam > 1e-12 * np.abs(lam).max()) & (
-        kT / np.where(lam > 0, lam, 1.0) < (0.1 * size) ** 2
+        amp * _largest_translation(model, S, V) < 0.1 * size
     )
     amp = np.sqrt(kT / lam[keep])
     ds = (z[:, : len(S)][:, keep] * amp) @ V[:, keep].T

@@ -136,3 +136,44 @@ def test_sane_run_is_bitwise_untouched_by_the_guard(integrator, monkeypatch):
     assert guarded.state.q.tobytes() == free.state.q.tobytes()
     for k, v in guarded.samples.items():
         assert v.tobytes() == free.samples[k].tobytes()
+
+
+def test_laplace_start_draws_the_long_modes_of_a_long_filament():
+    """A mode is left undrawn only when its largest DOF excursion exceeds a tenth of the model;
+    measured by the DOF-space norm instead, the lowest mode of a 64-element hinged filament
+    (norm amplitude 6 x the limit) was never drawn.  Its variance at
+    the start is kT / lambda_1 within 3 SE (2000 members)."""
+    from femld.assembly import effective_hessian
+    from femld.start import _largest_translation, athermal_equilibrium, equilibrium_start
+
+    d = {
+        "model": {
+            "bath": {"kT": 0.05, "xi": 1.0, "noise": "consistent"},
+            "filaments": [
+                {
+                    "id": "f",
+                    "points": [[0.0, 0.0], [1.0, 0.0]],
+                    "n_elements": 64,
+                    "material": {"EI": 1.0, "EA": 1e4},
+                }
+            ],
+            "supports": [
+                {"type": "hinge", "filament": "f", "at": "start"},
+                {"type": "hinge", "filament": "f", "at": "end"},
+            ],
+        }
+    }
+    model = femld.Scene.model_validate(d).compile()
+    q0 = athermal_equilibrium(model)
+    H = effective_hessian(model, q0)[0]
+    lam, V = np.linalg.eigh(0.5 * (H + H.T))
+    amp = np.sqrt(0.05 / lam[0])
+    S = np.setdiff1d(np.arange(model.n_red), model.fast_axial)
+    nodal = amp * _largest_translation(model, S, V[:, :1])[0]
+    assert amp > 0.1 and nodal < 0.05, (amp, nodal)  # the two criteria disagree
+    q = equilibrium_start(model, 2000, np.random.default_rng(5), q0)
+    a = (q[:, S] - q0[S]) @ V[:, 0]
+    var, se = a.var(ddof=1), a.var(ddof=1) * np.sqrt(2 / (len(a) - 1))
+    assert abs(var - amp**2) < 3 * se, (
+        f"lowest-mode variance {var:.4g} +- {se:.2g}, kT/lambda {amp**2:.4g}"
+    )

@@ -53,6 +53,7 @@ from ..errors import ConvergenceError
 from ..integrators.base import State
 from ..model import Model, ModelError
 from ..scene import IntegratorSpec, Scene
+from ..simulation import physical_bounds
 from ..start import initial_states
 from .periodic import strain_direction
 
@@ -360,7 +361,7 @@ def oscillatory_moduli(
             fast_m = FastEquilibrium(model_m, model_m.fast_axial) if len(model.fast_axial) else None
             s_of_m = conjugate_stress(model_m)[0]
             twin = [model_m, integ_m, st_m, fast_m]
-        bounds = _bounds(model, st.q)
+        bounds = physical_bounds(model, st.q)
         n_meas = cycles * N
         s = np.empty((n_meas, B))
         tt = np.empty(n_meas)
@@ -451,20 +452,6 @@ def _driven_step(model: Model, integ, fast, st: State, g_mid: float, g_end: floa
     return st
 
 
-def _bounds(model: Model, q: np.ndarray) -> tuple[float, float | None]:
-    """The physical bounds of :class:`femld.simulation.Simulation`, from the start ``q``:
-    a displacement of 100 model sizes, the starting energy plus ``100 n_dof kT``."""
-    from ..assembly import total_energy
-    from ..simulation import Simulation
-
-    size = float(np.ptp(model.X, axis=0).max()) if len(model.X) > 1 else 1.0
-    E = None
-    if model.bath is not None:
-        kT = float(model.bath.kT)
-        E = float(np.max(total_energy(model, q))) + Simulation.ENERGY_BOUND_KT * model.n_red * kT
-    return Simulation.DISPLACEMENT_BOUND * size, E
-
-
 def _check_bounds(model: Model, q, bounds, w: float, n: int, t: float) -> None:
     """Stop a driven run whose state left its bounds (a diverging step often stays finite
     for a long while, and its moduli would be garbage of any size)."""
@@ -497,7 +484,7 @@ def _check_bounds(model: Model, q, bounds, w: float, n: int, t: float) -> None:
 
 def _burn_in(model: Model, spec: IntegratorSpec, st: State, T: float, n: int, w: float) -> State:
     """``n`` steps of implicit theta = 1 over time ``T`` at the starting strain."""
-    bounds = _bounds(model, st.q)
+    bounds = physical_bounds(model, st.q)
     opts = {**spec.options, "theta": 1.0}
     integ = build_integrator(model, IntegratorSpec(type="implicit", dt=T / n, **opts))
     try:
