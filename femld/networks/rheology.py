@@ -361,7 +361,7 @@ def oscillatory_moduli(
             fast_m = FastEquilibrium(model_m, model_m.fast_axial) if len(model.fast_axial) else None
             s_of_m = conjugate_stress(model_m)[0]
             twin = [model_m, integ_m, st_m, fast_m]
-        bounds = physical_bounds(model, st.q)
+        bounds = _driven_bounds(model, st.q, g_start, amplitude)
         n_meas = cycles * N
         s = np.empty((n_meas, B))
         tt = np.empty(n_meas)
@@ -395,8 +395,9 @@ def oscillatory_moduli(
                     s[j] = 0.5 * (s[j] - s_of_m(twin[2].q))
                 tt[j] = t
             if (n + 1) % N == 0 or n + 1 == n_total:
-                for state in (st,) if twin is None else (st, twin[2]):
-                    _check_bounds(model, state.q, bounds, w, n + 1, t)
+                _check_bounds(model, st.q, bounds, w, n + 1, t)
+                if twin is not None:
+                    _check_bounds(twin[0], twin[2].q, bounds, w, n + 1, t)
             if not np.all(np.isfinite(st.q)) or (
                 twin is not None and not np.all(np.isfinite(twin[2].q))
             ):
@@ -452,6 +453,22 @@ def _driven_step(model: Model, integ, fast, st: State, g_mid: float, g_end: floa
     return st
 
 
+def _driven_bounds(model: Model, q: np.ndarray, g0: float, amplitude: float):
+    """:func:`femld.simulation.physical_bounds` of the start, the energy bound raised by twice
+    the energy an affine strain ``amplitude`` adds at fixed non-affine displacement (an upper
+    bound on the elastic energy the drive stores; the drag dissipates the rest)."""
+    from ..assembly import total_energy
+
+    x_bound, E_bound = physical_bounds(model, q)
+    if E_bound is not None:
+        E0 = float(np.max(total_energy(model, q)))
+        model.impose_strain(g0 + amplitude)
+        E1 = float(np.max(total_energy(model, q)))
+        model.impose_strain(g0)
+        E_bound += 2.0 * max(0.0, E1 - E0)
+    return x_bound, E_bound
+
+
 def _check_bounds(model: Model, q, bounds, w: float, n: int, t: float) -> None:
     """Stop a driven run whose state left its bounds (a diverging step often stays finite
     for a long while, and its moduli would be garbage of any size)."""
@@ -472,7 +489,7 @@ def _check_bounds(model: Model, q, bounds, w: float, n: int, t: float) -> None:
             b = int(np.argmax(E))
             what = (
                 f"member {b}: energy {E[b]:.4g} above the bound {E_bound:.4g} (starting energy "
-                "+ 100 n_dof kT)"
+                "+ 100 n_dof kT + twice the affine energy of the amplitude)"
             )
     if what is not None:
         raise RuntimeError(
