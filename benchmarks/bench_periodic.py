@@ -10,10 +10,10 @@ for ensembles B = 1 and 8 (each timed repeat is 10 steps, so it contains exactly
 and with the tangent of every member at every step (B = 1), best of 3 repeats, at the paper's
 dt = 2.05e-6 (t* = 8 in 400 steps at EI = 100); the shared-tangent runs go on to 100 steps to
 see whether they stay finite, and B = 8 is also run at dt / 10 (it diverged at dt).
-``euler-maruyama`` (B = 8) and ``metropolis`` (B = 1) are built where they can be and timed where
-a step is affordable; otherwise the row says why, with the explicit stability limit (sparse
-Lanczos on the condensed pencil, the one ``euler-maruyama`` uses) and the measured metropolis
-step on the 1.2e3-element network.
+``euler-maruyama`` (B = 8) is built where it can be and timed where a step is affordable;
+otherwise the row says why, with the explicit stability limit (sparse Lanczos on the condensed
+pencil, the one ``euler-maruyama`` uses).  ``metropolis`` (B = 1, theta = 1/2, sparse bordered
+LU) is timed over single steps.
 Printed: microseconds per step, element-steps per second (B x n_el / time per step) against the
 target 3e5, dt and simulated time per wall second; a cProfile of 10 shared-tangent steps
 (B = 8 from a fresh start, one factorisation) names what dominates the step.
@@ -33,7 +33,7 @@ thermal run, each frequency with the cycles that estimate asks for a relative st
 <= 5 % of G' and G'' (x 1.3 margin).  Where the projected wall time exceeds the budget
 (330 s), fewer cycles are run and the standard errors are extrapolated by sqrt(cycles run /
 cycles planned), labelled as such.  Then the same curve by the subtraction technique
-(``subtraction=True``: B = 2 members, each run at +gamma_0 and -gamma_0 with common noise, one
+(``subtraction=True``: B = 4 members, each run at +gamma_0 and -gamma_0 with common noise, one
 cycle after one), whose error bars the thermal stress no longer sets.  The Green-Kubo cost is
 projected from the slowest relaxation time (not run).
 
@@ -86,7 +86,6 @@ TARGET_RATE = 3e5  # element-steps per second
 SHARED = {"theta": 1.0, "tangent": "shared", "tangent_every": 10}
 PER_MEMBER = {"theta": 1.0, "tangent": "per-member"}
 #: dense blocks above this size are not formed (the machine is shared; see the metropolis row)
-DENSE_BYTES_MAX = 1 << 30
 
 
 @dataclass
@@ -243,33 +242,10 @@ def part_a(quick: bool, say: Report) -> tuple[list[dict], dict]:
     rows.append(
         dict(case="euler-maruyama", B=8, dt=0.5 * limit, explicit_limit=limit, note=note, **r)
     )
-    # metropolis (theta = 1/2 on the sparse path): its bordered factorisation forms C_ss
-    # densely, n_slow^2 doubles, at every factorisation; beyond DENSE_BYTES_MAX that is not
-    # attempted on a shared machine, and the step is timed on the --quick network instead
-    dense_bytes = 8.0 * n_slow**2
-    if dense_bytes <= DENSE_BYTES_MAX:
-        _, _, r = time_case(model, "metropolis", {}, 1, 1)
-        rows.append(dict(case="metropolis theta=1/2", B=1, dt=DT_PAPER, **r))
-    else:
-        small = femld.Model.from_spec(network_3d(1.25))
-        ns_small = small.n_red - len(small.fast_axial)
-        _, _, r = time_case(small, "metropolis", {}, 1, 1)
-        # the dense C_ss block dominates there (cProfile: LIL assignment and todense)
-        extrap = r["s_per_step"] * (n_slow / ns_small) ** 2
-        rows.append(
-            dict(
-                case="metropolis theta=1/2",
-                B=1,
-                dt=DT_PAPER,
-                s_per_step=math.nan,
-                note=(
-                    f"not timed: each factorisation densifies C_ss ({dense_bytes / 2**30:.0f} GiB "
-                    f"here); {r['s_per_step']:.2f} s/step at {small.n_elements} elements "
-                    f"({ns_small} slow DOFs, acceptance {r['acceptance']:.2f}), "
-                    f"~{extrap:.0f} s/step by n_slow^2"
-                ),
-            )
-        )
+    # metropolis (theta = 1/2 on the sparse path): a bordered sparse LU per member and
+    # factorisation (C_ss stays sparse); one step per repeat, it is the slowest step here
+    _, _, r = time_case(model, "metropolis", {}, 1, 1)
+    rows.append(dict(case="metropolis theta=1/2", B=1, dt=DT_PAPER, **r))
     table = []
     for r in rows:
         r.update(part="A", elements=n_el, dofs=n)
@@ -596,7 +572,7 @@ def part_b(quick: bool, say: Report) -> tuple[list[dict], dict]:
     )
     # the same curve by the subtraction technique: B_sub members, each run at +amplitude and
     # -amplitude with common noise, one cycle after one
-    B_sub = 2
+    B_sub = 4
     t_sub = 0.0
     table = []
     for k, (w, g) in enumerate(zip(omegas, G_ex, strict=True)):
