@@ -65,7 +65,7 @@ def solve_static(model, q0=None, tol: float = 1e-10, max_iter: int = 50) -> Stat
     for it in range(1, max_iter + 1):
         r = f - internal_force(model, q)
         rn = np.linalg.norm(r)
-        if rn <= tol * scale:
+        if rn <= max(tol * scale, _rounding_floor(model, q)):
             return StaticResult(q, it - 1, float(rn))
         dq = spla.spsolve(_newton_matrix(model, q), r)
         E0 = total_energy(model, q)
@@ -92,6 +92,15 @@ def solve_static(model, q0=None, tol: float = 1e-10, max_iter: int = 50) -> Stat
     raise ConvergenceError(
         f"Newton did not converge in {max_iter} iterations (residual {rn:.3g}, scale {scale:.3g})"
     )
+
+
+def _rounding_floor(model, q) -> float:
+    """Residual norm below which Newton cannot go: the assembled forces are sums of element
+    forces of size ``max|f_e|``, each rounded to ``eps``, so the residual carries
+    ``~ eps max|f_e| sqrt(n)`` of rounding (a prestressed stiff filament: element forces of
+    order its tension, a residual of order ``eps EA`` in its strain); 100 times that."""
+    fe = model.elements.internal_force(model.element_dofs(model.full(np.asarray(q)[None])))
+    return 100.0 * np.finfo(float).eps * float(np.abs(fe).max()) * np.sqrt(model.n_red)
 
 
 def _newton_matrix(model, q):

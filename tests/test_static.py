@@ -90,3 +90,37 @@ def test_newton_on_extensible_model_small_load_matches_linear():
     _, xl = solve(lin)
     model, xn = solve(nl)
     assert np.allclose(xn[1::3], xl[1::3], rtol=1e-4, atol=1e-12)
+
+
+def test_newton_stops_at_the_rounding_floor_of_a_prestressed_stiff_filament():
+    """A filament closed through a periodic cell and stretched to tension 20 at EA = 1e10
+    (fixed frame): the residual cannot fall below the rounding of its element forces, which
+    exceeds 1e-10 of the (tiny) load scale; Newton stops there instead of failing."""
+    import math
+
+    from femld.scene import Scene
+
+    a = 1 / math.sqrt(2)
+    R = 1.0 + 20.0 / 1e10
+    gamma = math.sqrt((R / a) ** 2 - 1) - 1
+    sc = Scene.model_validate(
+        {
+            "model": {
+                "dimension": 2,
+                "filaments": [
+                    {
+                        "id": "f",
+                        "points": [[0.0, 0.0], [a, a]],
+                        "n_elements": 128,
+                        "material": {"EI": 1.0, "EA": 1e10},
+                    }
+                ],
+                "crosslinks": [{"type": "rigid", "nodes": [["f", "start"], ["f", "end"]]}],
+                "periodic": {"box": [a, a], "gamma": gamma},
+            }
+        }
+    )
+    m = sc.compile()
+    res = solve_static(m)
+    fe = m.elements.internal_force(m.element_dofs(m.full(res.q[None])))
+    assert res.residual < 1e-9 * np.abs(fe).max(), (res.residual, np.abs(fe).max())
