@@ -338,6 +338,36 @@ def _fmt_g(x: float) -> str:
     return f"{x:.4g}"
 
 
+def _thermal_point(spec, integ, w, g, case, B, seed, amp, cycles, transient, subtraction=False):
+    """One thermal frequency by ``oscillatory_moduli``, timed: its CSV row (``g`` the exact
+    zero-temperature G* there)."""
+    sc = Scene(model=spec, integrator=integ, run=RunSpec(t_end=1.0, ensemble=B, seed=seed))
+    t0 = time.perf_counter()
+    tab = oscillatory_moduli(
+        sc, [w], amplitude=amp, cycles=cycles, transient=transient, subtraction=subtraction
+    )
+    wall = time.perf_counter() - t0
+    gp, gpp = tab.G_storage[0], tab.G_loss[0]
+    sp, spp = tab.G_storage_sem[0], tab.G_loss_sem[0]
+    return dict(
+        part="B",
+        case=case,
+        omega=w,
+        G_storage=gp,
+        G_loss=gpp,
+        G_storage_sem=sp,
+        G_loss_sem=spp,
+        G_storage_exact=g.real,
+        G_loss_exact=g.imag,
+        amplitude=amp,
+        B=B,
+        cycles=cycles,
+        wall_s=wall,
+        rel_se_storage=sp / abs(gp),
+        rel_se_loss=spp / abs(gpp),
+    )
+
+
 def part_b(quick: bool, say: Report) -> tuple[list[dict], dict]:
     n_omega = 5 if quick else 9
     target = 0.15 if quick else 0.05
@@ -508,34 +538,16 @@ def part_b(quick: bool, say: Report) -> tuple[list[dict], dict]:
     t_th = 0.0
     table = []
     for k, (w, g) in enumerate(zip(omegas, G_ex, strict=True)):
-        sc = Scene(
-            model=spec, integrator=integ_th, run=RunSpec(t_end=1.0, ensemble=B, seed=100 + k)
+        r = _thermal_point(
+            spec, integ_th, w, g, "thermal oscillatory", B, 100 + k, amp, cyc_run[k], transient
         )
-        t0 = time.perf_counter()
-        tab = oscillatory_moduli(sc, [w], amplitude=amp, cycles=cyc_run[k], transient=transient)
-        wall = time.perf_counter() - t0
+        wall, gp, gpp = r["wall_s"], r["G_storage"], r["G_loss"]
+        sp, spp = r["G_storage_sem"], r["G_loss_sem"]
         t_th += wall
-        gp, gpp = tab.G_storage[0], tab.G_loss[0]
-        sp, spp = tab.G_storage_sem[0], tab.G_loss_sem[0]
         scale = math.sqrt(cyc_run[k] / cyc_plan[k])
-        r = dict(
-            part="B",
-            case="thermal oscillatory",
-            omega=w,
-            G_storage=gp,
-            G_loss=gpp,
-            G_storage_sem=sp,
-            G_loss_sem=spp,
-            G_storage_exact=g.real,
-            G_loss_exact=g.imag,
-            amplitude=amp,
-            B=B,
-            cycles=cyc_run[k],
+        r.update(
             cycles_planned=cyc_plan[k],
-            wall_s=wall,
             wall_planned_s=wall * (cyc_plan[k] + transient) / (cyc_run[k] + transient),
-            rel_se_storage=sp / abs(gp),
-            rel_se_loss=spp / abs(gpp),
             rel_se_storage_extrapolated=sp * scale / abs(gp) if reduced else "",
             rel_se_loss_extrapolated=spp * scale / abs(gpp) if reduced else "",
         )
@@ -576,36 +588,23 @@ def part_b(quick: bool, say: Report) -> tuple[list[dict], dict]:
     t_sub = 0.0
     table = []
     for k, (w, g) in enumerate(zip(omegas, G_ex, strict=True)):
-        sc = Scene(
-            model=spec, integrator=integ_th, run=RunSpec(t_end=1.0, ensemble=B_sub, seed=200 + k)
+        r = _thermal_point(
+            spec,
+            integ_th,
+            w,
+            g,
+            "thermal oscillatory, subtraction",
+            B_sub,
+            200 + k,
+            amp,
+            1,
+            transient,
+            subtraction=True,
         )
-        t0 = time.perf_counter()
-        tab = oscillatory_moduli(
-            sc, [w], amplitude=amp, cycles=1, transient=transient, subtraction=True
-        )
-        wall = time.perf_counter() - t0
+        wall, gp, gpp = r["wall_s"], r["G_storage"], r["G_loss"]
+        sp, spp = r["G_storage_sem"], r["G_loss_sem"]
         t_sub += wall
-        gp, gpp = tab.G_storage[0], tab.G_loss[0]
-        sp, spp = tab.G_storage_sem[0], tab.G_loss_sem[0]
-        rows.append(
-            dict(
-                part="B",
-                case="thermal oscillatory, subtraction",
-                omega=w,
-                G_storage=gp,
-                G_loss=gpp,
-                G_storage_sem=sp,
-                G_loss_sem=spp,
-                G_storage_exact=g.real,
-                G_loss_exact=g.imag,
-                amplitude=amp,
-                B=B_sub,
-                cycles=1,
-                wall_s=wall,
-                rel_se_storage=sp / abs(gp),
-                rel_se_loss=spp / abs(gpp),
-            )
-        )
+        rows.append(r)
         table.append(
             [
                 f"{w:.3g}",
