@@ -9,7 +9,9 @@ separately): the ``implicit`` step (theta = 1) with one shared tangent refreshed
 for ensembles B = 1 and 8 (each timed repeat is 10 steps, so it contains exactly one refresh),
 and with the tangent of every member at every step (B = 1), best of 3 repeats, at the paper's
 dt = 2.05e-6 (t* = 8 in 400 steps at EI = 100); the shared-tangent runs go on to 100 steps to
-see whether they stay finite, and B = 8 is also run at dt / 10 (it diverged at dt).
+see whether they stay finite, and B = 8 is also run at dt / 10 (it diverged at dt); B = 1 with
+the tangent refreshed every 20 steps (repeats of 20 steps) goes on to 200.  Every sparse
+factorisation is :func:`femld.linalg.sparse_lu` (minimum degree on A + A^T, diagonal pivots).
 ``euler-maruyama`` (B = 8) is built where it can be and timed where a step is affordable;
 otherwise the row says why, with the explicit stability limit (sparse Lanczos on the condensed
 pencil, the one ``euler-maruyama`` uses).  ``metropolis`` (B = 1, theta = 1/2, sparse bordered
@@ -84,6 +86,7 @@ BATH = ThermalBath(kT=1.0, xi=1.0, noise="consistent")
 DT_PAPER = time_from_tstar(8.0, 100.0) / 400
 TARGET_RATE = 3e5  # element-steps per second
 SHARED = {"theta": 1.0, "tangent": "shared", "tangent_every": 10}
+SHARED_20 = {**SHARED, "tangent_every": 20}
 PER_MEMBER = {"theta": 1.0, "tangent": "per-member"}
 #: dense blocks above this size are not formed (the machine is shared; see the metropolis row)
 
@@ -222,6 +225,8 @@ def part_a(quick: bool, say: Report) -> tuple[list[dict], dict]:
         ("implicit theta=1, shared/10", "implicit", SHARED, 8, 10, DT_PAPER, soak),
         ("implicit theta=1, shared/10", "implicit", SHARED, 8, 10, 0.1 * DT_PAPER, soak),
         ("implicit theta=1, per-member", "implicit", PER_MEMBER, 1, 3, DT_PAPER, 0),
+        # a staler tangent halves the factorisations per step: does the step stay stable?
+        ("implicit theta=1, shared/20", "implicit", SHARED_20, 1, 20, DT_PAPER, 2 * soak),
     ]
     rows, prof = [], None
     for label, kind, opts, B, n_steps, dt, n_soak in cases:

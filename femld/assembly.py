@@ -9,9 +9,9 @@ from __future__ import annotations
 
 import numpy as np
 import scipy.sparse as sp
-import scipy.sparse.linalg as spla
 
 from .errors import ConvergenceError, ModelError
+from .linalg import sparse_lu
 
 __all__ = [
     "internal_force",
@@ -461,7 +461,7 @@ class FastEquilibrium:
             fresh = np.union1d(fresh, [b for b in todo if self._lus[b] is None]).astype(int)
             if fresh.size:
                 for b, K in zip(fresh, self.ta.sparse(q[fresh]), strict=True):
-                    self._lus[b] = spla.splu(K.tocsc())
+                    self._lus[b] = sparse_lu(K)
             return np.stack([self._lus[b].solve(rF[b]) for b in todo])
         if Kinv is None:  # too many members to keep their inverses: a fresh tangent each time
             return np.linalg.solve(self.ta.dense(q[todo]), rF[todo][..., None])[..., 0]

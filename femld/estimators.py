@@ -36,6 +36,7 @@ import scipy.sparse as sp
 import scipy.sparse.linalg as spla
 
 from .assembly import ForceEvaluator, tangent_stiffness
+from .linalg import sparse_lu
 from .model import ModelError
 
 __all__ = [
@@ -121,7 +122,7 @@ class AthermalExpansion:
         """Sparse LU of ``K_t(q0)``, refused (ModelError) when the tangent is singular."""
         n = self.K.shape[0]
         try:
-            lu = spla.splu(self.K)
+            lu = sparse_lu(self.K)
         except RuntimeError:  # exactly singular pivot
             lu, cond = None, np.inf
         else:

@@ -12,10 +12,10 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-import scipy.sparse.linalg as spla
 
 from .assembly import internal_force, tangent_stiffness, total_energy
 from .errors import ConvergenceError
+from .linalg import sparse_solve
 
 __all__ = [
     "solve_static",
@@ -45,7 +45,7 @@ def solve_static(model, q0=None, tol: float = 1e-10, max_iter: int = 50) -> Stat
         Relative tolerance on the residual norm (relative to the load scale).
     """
     if model.linear:
-        q = spla.spsolve(model.K.tocsc(), model.f)
+        q = _solve(model.K, model.f, "the stiffness matrix")
         r = model.f - model.K @ q
         return StaticResult(np.atleast_1d(q), 1, float(np.linalg.norm(r)))
     q = model.initial_q() if q0 is None else np.array(q0, float)
@@ -67,7 +67,7 @@ def solve_static(model, q0=None, tol: float = 1e-10, max_iter: int = 50) -> Stat
         rn = np.linalg.norm(r)
         if rn <= max(tol * scale, _rounding_floor(model, q)):
             return StaticResult(q, it - 1, float(rn))
-        dq = spla.spsolve(_newton_matrix(model, q), r)
+        dq = _solve(_newton_matrix(model, q), r, f"the tangent at Newton iteration {it}")
         E0 = total_energy(model, q)
         alpha = 1.0
         while alpha > 1e-6:
@@ -92,6 +92,17 @@ def solve_static(model, q0=None, tol: float = 1e-10, max_iter: int = 50) -> Stat
     raise ConvergenceError(
         f"Newton did not converge in {max_iter} iterations (residual {rn:.3g}, scale {scale:.3g})"
     )
+
+
+def _solve(K, r: np.ndarray, what: str) -> np.ndarray:
+    """``K^-1 r``; a singular ``K`` (a mechanism or a buckling point) is a ConvergenceError."""
+    try:
+        return sparse_solve(K, r)
+    except RuntimeError as e:
+        raise ConvergenceError(
+            f"static equilibrium: {what} is singular ({e}); the structure has a zero-energy "
+            "mode there (a mechanism, or a load at a buckling point)"
+        ) from None
 
 
 def _rounding_floor(model, q) -> float:

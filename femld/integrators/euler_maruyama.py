@@ -48,6 +48,7 @@ import scipy.linalg as sla
 import scipy.sparse.linalg as spla
 
 from .. import registry
+from ..linalg import sparse_lu
 from ..model import ModelError
 from ..noise import noise_generator
 from .base import Integrator, StabilityError, State, advance_linear_chain
@@ -117,7 +118,7 @@ class EulerMaruyama(Integrator):
                     D = np.sqrt(self.dt) * Ci @ noise_generator(model).toarray()
                 self._DT = D.T.copy()
         else:
-            self._lu = spla.splu(model.C.tocsc())
+            self._lu = sparse_lu(model.C)
             self._K = model.K.tocsr()
             if self.noisy:
                 self._S = noise_generator(model)

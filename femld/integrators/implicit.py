@@ -49,9 +49,9 @@ from typing import ClassVar
 import numpy as np
 import scipy.linalg as sla
 import scipy.sparse as sp
-import scipy.sparse.linalg as spla
 
 from .. import registry
+from ..linalg import sparse_lu, sparse_solve
 from ..model import ModelError
 from ..noise import element_factor_generator, noise_generator
 from .base import Integrator, State, advance_linear_chain
@@ -153,7 +153,7 @@ class Implicit(Integrator):
                     D = np.linalg.cholesky(0.5 * (cov + cov.T))
                 self._DT = D.T.copy()
         else:
-            self._lu = spla.splu(A)
+            self._lu = sparse_lu(A)
             self._K = model.K.tocsr()
         self.n_random = (
             0 if not self.noisy else (self._DT.shape[0] if self.dense else self._S.shape[1])
@@ -220,7 +220,7 @@ class Implicit(Integrator):
                 Pf[np.ix_(fast, fast)] = np.linalg.inv(K0.toarray())
                 self._Pfast = Pf
             else:
-                self._fast_lu = spla.splu(K0.tocsc())
+                self._fast_lu = sparse_lu(K0)
         if self.stationary == "exact" and th > 0.5:
             raise ModelError(
                 "integrator.stationary: exact is defined for linear models (no material.EA); "
@@ -324,7 +324,7 @@ class Implicit(Integrator):
             self._shared_lu = ("dense", sla.lu_factor(A))
         else:
             Kb = self._ta.sparse(qm)[0]
-            self._shared_lu = ("sparse", spla.splu((self._C + sp.diags(w) @ Kb).tocsc()))
+            self._shared_lu = ("sparse", sparse_lu(self._C + sp.diags(w) @ Kb))
         self._shared_step = step
 
     def _solve_shared(self, rhs: np.ndarray) -> np.ndarray:
@@ -375,7 +375,7 @@ class Implicit(Integrator):
                 Ws = sp.diags(w)
                 dq = np.stack(
                     [
-                        spla.spsolve((self._C + Ws @ Kb).tocsc(), rhs[b])
+                        sparse_solve(self._C + Ws @ Kb, rhs[b])
                         for b, Kb in enumerate(self._ta.sparse(q))
                     ]
                 )

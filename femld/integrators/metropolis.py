@@ -61,9 +61,9 @@ from typing import ClassVar
 import numpy as np
 import scipy.linalg as sla
 import scipy.sparse as sp
-import scipy.sparse.linalg as spla
 
 from .. import registry
+from ..linalg import sparse_lu
 from ..model import ModelError
 from ..noise import noise_generator
 from .base import Integrator, State
@@ -184,7 +184,7 @@ class Metropolis(Integrator):
             self._SC = np.linalg.cholesky(2.0 * self.kT * self._Css)  # square noise factor
         else:
             self._Css = Css.tocsc()
-            self._Cfac = spla.splu(self._Css)
+            self._Cfac = sparse_lu(self._Css)
             self._SC = noise_generator(model, "consistent").tocsr()[slow]
         self._Cw = None  # C_ss embedded in the (n, n) pattern, built on first use
         self.n_random = self._SC.shape[1]
@@ -208,7 +208,7 @@ class Metropolis(Integrator):
                 if self.dense:
                     self._Kff_inv = np.linalg.inv(K0.toarray())
                 else:
-                    self._Kff_lu = spla.splu(K0.tocsc())
+                    self._Kff_lu = sparse_lu(K0)
                 EA = model.elements.EA
                 self._tol = 1e-12 * (float(np.max(EA)) if EA is not None else 1.0)
 
@@ -393,7 +393,7 @@ class Metropolis(Integrator):
         for b, Kt in enumerate(mats):
             Afull = (Cw + Ws @ Kt).tocsc()
             try:
-                lu = spla.splu(Afull)
+                lu = sparse_lu(Afull)
             except RuntimeError:  # exactly singular
                 facs.append(None)
                 As.append(None)
@@ -403,7 +403,7 @@ class Metropolis(Integrator):
             ld = np.sum(np.log(np.abs(lu.U.diagonal())))
             Kff_lu = None
             if len(F) and self._newton is not None:
-                Kff_lu = spla.splu(Kt.tocsc()[F][:, F].tocsc())
+                Kff_lu = sparse_lu(Kt.tocsc()[F][:, F])
                 ld -= np.sum(np.log(np.abs(Kff_lu.U.diagonal())))
             elif len(F):
                 Kff_lu = self._Kff_lu

@@ -24,9 +24,9 @@ from __future__ import annotations
 from collections.abc import Sequence
 
 import numpy as np
-import scipy.sparse.linalg as spla
 
 from ..assembly import _block_diag
+from ..linalg import sparse_lu
 from ..model import Model, ModelError
 
 __all__ = ["strain_direction", "periodic_modulus", "linear_spectrum", "affine_modulus"]
@@ -102,7 +102,7 @@ def periodic_modulus(network, q: np.ndarray | None = None) -> float:
     G, Kb, b, Kbb = _operators(m, q)
     Kr = (G.T @ Kb @ G).tocsc()
     rhs = np.asarray(G.T @ Kbb)
-    w = spla.splu(Kr).solve(rhs)
+    w = sparse_lu(Kr).solve(rhs)
     return float(b @ Kbb - rhs @ w) / m.periodic.volume
 
 
@@ -120,6 +120,6 @@ def linear_spectrum(network, omega: Sequence[float], q: np.ndarray | None = None
     out = []
     for w in np.atleast_1d(np.asarray(omega, float)):
         A = (Kr + 1j * w * C).tocsc()
-        y = spla.splu(A).solve(rhs.astype(complex))
+        y = sparse_lu(A).solve(rhs.astype(complex))
         out.append((b @ Kbb - rhs @ y) / m.periodic.volume)
     return np.asarray(out).reshape(np.shape(omega))

@@ -51,6 +51,7 @@ from ..api import build_integrator
 from ..assembly import FastEquilibrium, _block_diag
 from ..errors import ConvergenceError
 from ..integrators.base import State
+from ..linalg import sparse_solve
 from ..model import Model, ModelError
 from ..scene import IntegratorSpec, Scene
 from ..simulation import physical_bounds
@@ -520,7 +521,6 @@ def _burn_in(model: Model, spec: IntegratorSpec, st: State, T: float, n: int, w:
 def _born(model: Model, q: np.ndarray, b: np.ndarray) -> np.ndarray:
     """``d^2 U_eff / d gamma^2`` at fixed slow DOFs (B,): ``b^T K_t b``, less the relaxation
     of the drag-free (fast) DOFs, ``c_F^T K_FF^-1 c_F`` with ``c = G^T K_t b``."""
-    import scipy.sparse.linalg as spla
 
     Ke = model.elements.tangent_stiffness(model.element_dofs(model.full(q)))
     be = b.reshape(model.n_elements, -1)
@@ -533,7 +533,7 @@ def _born(model: Model, q: np.ndarray, b: np.ndarray) -> np.ndarray:
         Kb = _block_diag(Ke[k])
         c = np.asarray(G.T @ (Kb @ b))[F]
         KFF = (G.T @ Kb @ G).tocsc()[F][:, F]
-        out[k] -= c @ spla.spsolve(KFF.tocsc(), c)
+        out[k] -= c @ sparse_solve(KFF, c)
     return out
 
 

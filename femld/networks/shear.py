@@ -39,10 +39,10 @@ from dataclasses import asdict, dataclass, field
 from typing import Any
 
 import numpy as np
-import scipy.sparse.linalg as spla
 
 from .. import registry
 from ..estimators import AthermalExpansion, ZeroVariance
+from ..linalg import sparse_lu
 from ..model import Model, ModelError
 from ..observables import BoundObservable, nonaffinity, plate_force
 from ..reporters.base import Reporter
@@ -97,7 +97,7 @@ def linear_modulus(network) -> float:
     model = _model(network, 1.0)  # unit strain: x0 carries Delta = H on the plate
     K = model.K.tocsc()
     rhs = -np.asarray(model.P.T @ (model.K_full @ model.x0))
-    q = spla.splu(K).solve(rhs)
+    q = sparse_lu(K).solve(rhs)
     x = model.P @ q + model.x0
     g = model.K_full @ x
     F = float(g[model.shear.top * model.node_dofs].sum())
