@@ -816,29 +816,40 @@ class Model:
         k, labels = csg.connected_components(g, directed=False)
         return [np.flatnonzero(labels == i) for i in range(k)]
 
-    def _rigid_basis(self, nodes: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Full-DOF rigid motions of a node set: translations, then rotations about its centroid."""
+    def _rigid_basis(
+        self, nodes: np.ndarray, X: np.ndarray | None = None, rotations: bool = True
+    ) -> tuple[sp.csc_matrix, np.ndarray]:
+        """Full-DOF rigid motions of a node set (sparse, n_full x 3 in 2D, x 6 in 3D):
+        translations, then (``rotations``) rotations about its centroid, with the nodes at
+        ``X`` (default: the model's reference points)."""
         nd, dim = self.node_dofs, self.dimension
-        Xf = self.X[nodes]
+        Xf = self.X[nodes] if X is None else X
         c = Xf.mean(axis=0)
-        cols = []
+        rows, cols, vals = [], [], []
         for a in range(dim):
-            v = np.zeros(self.n_full)
-            v[nodes * nd + a] = 1.0
-            cols.append(v)
+            rows.append(nodes * nd + a)
+            vals.append(np.ones(len(nodes)))
+            cols.append(np.full(len(nodes), a))
         rdofs = self.elements.rotation_dofs
-        for k in [2] if dim == 2 else [0, 1, 2]:
+        for j, k in enumerate(([2] if dim == 2 else [0, 1, 2]) if rotations else []):
             omega = np.zeros(3)
             omega[k] = 1.0
             r = np.zeros((len(nodes), 3))
             r[:, :dim] = Xf - c
             disp = np.cross(omega, r)[:, :dim]
-            v = np.zeros(self.n_full)
             for a in range(dim):
-                v[nodes * nd + a] = disp[:, a]
-            v[nodes * nd + (rdofs[0] if dim == 2 else rdofs[k])] = 1.0
-            cols.append(v)
-        return np.stack(cols, axis=1), c
+                rows.append(nodes * nd + a)
+                vals.append(disp[:, a])
+                cols.append(np.full(len(nodes), dim + j))
+            rows.append(nodes * nd + (rdofs[0] if dim == 2 else rdofs[k]))
+            vals.append(np.ones(len(nodes)))
+            cols.append(np.full(len(nodes), dim + j))
+        n_cols = dim + (len([2] if dim == 2 else [0, 1, 2]) if rotations else 0)
+        R = sp.csc_matrix(
+            (np.concatenate(vals), (np.concatenate(rows), np.concatenate(cols))),
+            shape=(self.n_full, n_cols),
+        )
+        return R, c
 
     def free_rigid_modes(self) -> list[str]:
         """Names of the rigid-body motions that the supports leave free (empty when none).
@@ -853,6 +864,7 @@ class Model:
         names = []
         for nodes in self.components():
             R, c = self._rigid_basis(nodes)
+            R = R.toarray()
             Rr = self.P.T @ R
             outside = R - self.P @ Rr
             A = np.vstack([outside, (K @ Rr) / kscale])
@@ -885,6 +897,125 @@ class Model:
                     ax = w / np.linalg.norm(w)
                     names.append(f"{who}: rotation about axis {_fmt(ax)}")
         return names
+
+    def _bodies(self) -> list[tuple[np.ndarray, np.ndarray | None]]:
+        """The parts that spring crosslinks join: connected sets of filament elements (welded
+        filaments share nodes), each as ``(nodes, X)`` with its nodes at continuous (unwrapped)
+        positions, or ``X = None`` where the part closes through its own periodic images (it
+        then cannot rotate rigidly at all, or only about its winding axis; only its
+        translations are kept, so a mechanism there can be missed, never invented)."""
+        import scipy.sparse.csgraph as csg
+
+        n, dim, nd = len(self.X), self.dimension, self.node_dofs
+        fil = np.setdiff1d(np.arange(self.n_elements), self.linker_elements)
+        e = self.element_nodes[fil]
+        # image shift of each element's second node relative to its first
+        rel = self.X[e[:, 1]] - self.X[e[:, 0]]
+        if self.element_offset is not None:
+            off = self.element_offset[fil]
+            rel = rel + off[:, nd : nd + dim] - off[:, :dim]
+        g = sp.coo_matrix((np.ones(len(e)), (e[:, 0], e[:, 1])), shape=(n, n)).tocsr()
+        k, labels = csg.connected_components(g, directed=False)
+        # directed edge list both ways, so a breadth-first tree can place every node
+        src = np.concatenate([e[:, 0], e[:, 1]])
+        dst = np.concatenate([e[:, 1], e[:, 0]])
+        vec = np.concatenate([rel, -rel])
+        edge_of = {(int(a), int(b)): i for i, (a, b) in enumerate(zip(src, dst, strict=True))}
+        gs = sp.coo_matrix((np.ones(len(src)), (src, dst)), shape=(n, n)).tocsr()
+        size = max(float(np.ptp(self.X, axis=0).max()), 1e-300)
+        out = []
+        for i in range(k):
+            nodes = np.flatnonzero(labels == i)
+            if len(nodes) == 1 or not np.isin(nodes, e).any():
+                continue
+            order, pred = csg.breadth_first_order(gs, int(nodes[0]), directed=True)
+            U = np.zeros((n, dim))
+            for j in order[1:]:
+                U[j] = U[pred[j]] + vec[edge_of[(int(pred[j]), int(j))]]
+            mine = labels[e[:, 0]] == i
+            closes = np.abs(U[e[mine, 1]] - U[e[mine, 0]] - rel[mine]).max() <= 1e-9 * size
+            out.append((nodes, U[nodes] if closes else None))
+        return out
+
+    def floppy_modes(self, tol: float = 1e-12, k_max: int = 24) -> tuple[int, bool, list[str]]:
+        """Zero-energy mechanisms that the spring crosslinks leave, beyond the rigid motions.
+
+        Beams have no mechanism of their own, so a zero-energy motion moves every welded part
+        rigidly, ``x = R c`` (the part's rigid motions ``R``), and stretches no crosslink.  Its
+        coefficients are the null space of ``M = O + R^T K_link R / s``: ``O = R^T (I - P P^T) R``
+        is the part of the motion the supports (and a filament's missing twist DOF) forbid,
+        ``K_link`` the stiffness of the spring crosslinks alone (the beams' part vanishes
+        exactly on rigid motions, so it is left out: its rounding, ``eps EA / h``, would swamp a
+        spring's ``k``), and ``s`` the largest diagonal entry of ``R^T K_link R``.  ``M`` is
+        small (5-6 columns per welded part in 3D, 3 in 2D) and sparse, and the columns of ``R``
+        have unit norm, so its eigenvalues are O(1) and those below ``tol`` are the mechanisms
+        (rounding leaves them at ~1e-16; a freely hinged spring's neighbours, not a mechanism,
+        sit at >= 1e-10 even for a linker bending stiffness 1e-3 of its axial one).
+
+        Central springs (``k_bend = 0``) below the Maxwell count leave many (a sub-isostatic
+        network, whose zero linear modulus is a result, not an error); ``k_bend > 0`` linkers
+        still leave each filament held by one linker free to turn about the linker's axis.
+        The rigid motions of whole connected parts are :meth:`free_rigid_modes`.
+
+        Returns
+        -------
+        count : int
+            Number of mechanisms: exact up to 1500 rigid-motion coefficients (a dense
+            eigensolver), else the number among the ``k_max`` softest.
+        exact : bool
+            False when ``count`` is a lower bound (all ``k_max`` softest were mechanisms).
+        names : list of str
+            For up to three mechanisms, the filaments that move most in it.
+        """
+        if len(self.linker_elements) == 0:
+            return 0, True, []
+        import scipy.sparse.linalg as spla
+
+        from .linalg import sparse_lu
+
+        blocks, owners = [], []
+        for nodes, X in self._bodies():
+            R, _ = self._rigid_basis(nodes, X, rotations=X is not None)
+            norms = np.sqrt(np.asarray(R.multiply(R).sum(axis=0)).ravel())
+            blocks.append((R @ sp.diags(1.0 / norms)).tocsc())
+            owners.append(nodes)
+        if not blocks:
+            return 0, True, []
+        R = sp.hstack(blocks).tocsc()
+        Rr = (self.P.T @ R).tocsc()
+        outside = (R - self.P @ Rr).tocsc()
+        Ke = self.elements.bending_stiffness() + self.elements.axial_stiffness()
+        link = self.linker_elements
+        K_link = _assemble(Ke[link], self.dofmap[link], self.n_full)
+        Kb = (R.T @ (K_link @ R)).tocsc()
+        s = float(np.abs(Kb.diagonal()).max())
+        M = (outside.T @ outside + Kb / (s if s > 0 else 1.0)).tocsc()
+        M = (0.5 * (M + M.T)).tocsc()
+        m = M.shape[0]
+        if m <= 1500:
+            lam, V = np.linalg.eigh(M.toarray())
+            exact = True
+        else:
+            # shift-invert about -1e-10: a mechanism maps to ~1e10, a stiff mode to <= 1/tol'
+            shift = -1e-10
+            lu = sparse_lu(M - shift * sp.identity(m, format="csc"))
+            op = spla.LinearOperator((m, m), matvec=lu.solve, dtype=float)
+            lam, V = spla.eigsh(M, k=min(k_max, m - 1), sigma=shift, OPinv=op, tol=1e-8)
+            exact = bool(np.sum(lam < tol) < len(lam))
+        null = np.flatnonzero(lam < tol)
+        null = null[np.argsort(lam[null])]
+        starts = np.concatenate([[0], np.cumsum([b.shape[1] for b in blocks])])
+        names = []
+        for j in null[:3]:
+            v = V[:, j]
+            w = np.array(
+                [np.linalg.norm(v[a:b]) for a, b in zip(starts[:-1], starts[1:], strict=True)]
+            )
+            moving = np.flatnonzero(w > 0.1 * w.max())
+            fils = sorted({self.filaments[self.dof_owner[owners[b][0]][0]].id for b in moving})
+            more = f" and {len(fils) - 4} more" if len(fils) > 4 else ""
+            names.append(", ".join(repr(f) for f in fils[:4]) + more)
+        return len(null), exact, names
 
     def check_constrained(self) -> None:
         """Raise :class:`ModelError` if the supports leave rigid-body modes or mechanisms free."""
@@ -920,6 +1051,19 @@ class Model:
             + (" (axial directions eliminated: inextensible linear path)" if self.linear else ""),
             f"path: {self._path_name()}",
             "active physics terms: " + ", ".join(self.terms),
+        ] + self._mechanism_lines()
+
+    def _mechanism_lines(self) -> list[str]:
+        if len(self.linker_elements) == 0:
+            return []
+        n, exact, names = self.floppy_modes()
+        if n == 0:
+            return ["mechanisms: none (the spring crosslinks leave no zero-energy motion)"]
+        return [
+            f"mechanisms: {'' if exact else 'at least '}{n} zero-energy (floppy) mode(s) left "
+            "by the spring crosslinks, e.g. moving filaments "
+            + "; ".join(f"[{f}]" for f in names)
+            + " (their linear stiffness is zero: k_bend > 0 or more crosslinks remove them)"
         ]
 
 
