@@ -85,9 +85,10 @@ to be rigid.  At the densities of a few crosslinks per filament such a network i
 its linear modulus is zero up to rounding (``periodic_modulus`` returns about ``1e-11`` of
 the welded network's value).  The compile accepts it (the mechanisms leave ``K`` singular
 only up to rounding, and a zero modulus is this network's result);
-:meth:`femld.model.Model.floppy_modes` counts them exactly.  ``k_bend > 0`` makes every linker a beam that also
-resists transverse motion and relative rotation of its ends (not their twist about the linker
-axis), which makes such a network rigid; the linker's bending stiffness ``12 k_bend / l^3``
+:meth:`femld.model.Model.floppy_modes` counts them exactly.  ``k_bend > 0`` makes every
+linker a beam that also resists transverse motion and relative rotation of its ends (not
+their twist about the linker axis), which makes such a network rigid except for the swivel
+of each filament that one linker alone holds; the linker's bending stiffness ``12 k_bend / l^3``
 grows fast for short linkers, which conditions the stiffness matrix badly.
 """
 
