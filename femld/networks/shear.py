@@ -44,7 +44,7 @@ from .. import registry
 from ..estimators import AthermalExpansion, ZeroVariance
 from ..linalg import sparse_lu
 from ..model import Model, ModelError
-from ..observables import BoundObservable, nonaffinity, plate_force
+from ..observables import BoundObservable, nonaffinity, plate_force, stress_tensor
 from ..reporters.base import Reporter
 from ..scene import ModelSpec, Scene, SimpleShear
 
@@ -61,7 +61,17 @@ __all__ = [
 
 
 def sheared(spec: ModelSpec, gamma: float, **shear: Any) -> ModelSpec:
-    """``spec`` with the simple-shear protocol at strain ``gamma`` (other keys kept)."""
+    """``spec`` at strain ``gamma``: the simple-shear protocol's (other keys kept), or the
+    Lees--Edwards strain ``periodic.gamma`` of a periodic cell (``shear`` keys refused)."""
+    if spec.periodic is not None:
+        if shear:
+            raise ModelError(
+                f"model.periodic: the periodic cell has no plate protocol ({', '.join(shear)}"
+                "); its strain is model.periodic.gamma"
+            )
+        return spec.model_copy(
+            update={"periodic": spec.periodic.model_copy(update={"gamma": float(gamma)})}
+        )
     base = spec.shear.model_dump() if spec.shear is not None else {}
     base.update(shear)
     base["gamma"] = float(gamma)
@@ -69,14 +79,46 @@ def sheared(spec: ModelSpec, gamma: float, **shear: Any) -> ModelSpec:
 
 
 def _model(obj, gamma: float | None = None) -> Model:
+    if isinstance(obj, Model) and obj.periodic is not None:
+        if gamma is None or obj.spec.periodic.gamma == gamma:
+            return obj
+        return Model.from_spec(sheared(obj.spec, gamma))
     if isinstance(obj, Model):
         if obj.shear is None or (gamma is not None and obj.shear.gamma != gamma):
             return Model.from_spec(sheared(obj.spec, 0.0 if gamma is None else gamma))
         return obj
     spec = obj.model if isinstance(obj, Scene) else obj
+    if spec.periodic is not None:
+        return Model.from_spec(spec if gamma is None else sheared(spec, gamma))
     if gamma is not None or spec.shear is None:
         spec = sheared(spec, 0.0 if gamma is None else gamma)
     return Model.from_spec(spec)
+
+
+def _height(model: Model) -> float:
+    """``H``: the box height of the plate protocol, the cell's ``Ly`` of a periodic one."""
+    return model.periodic.box[1] if model.periodic is not None else model.shear.height
+
+
+def _force(model: Model, x: np.ndarray) -> np.ndarray:
+    """``F`` with ``tau = F / H^2``: the plate force, or ``sigma_xy Ly^2`` in a periodic cell
+    (``sigma_xy`` the virial shear stress, :func:`femld.observables.stress_tensor`)."""
+    if model.periodic is None:
+        return plate_force(model, x)
+    return stress_tensor(model, x)[..., 0, 1] * _height(model) ** 2
+
+
+def _stress_key(model: Model) -> str:
+    """The observable a thermal level samples: the plate force, or the virial ``stress_xy``."""
+    return "stress_xy" if model.periodic is not None else "shear_force"
+
+
+def _nonaffinity(model: Model, x: np.ndarray) -> np.ndarray:
+    """Eq. 19 for the plate protocol; NaN in a periodic cell (Eq. 19 measures displacements
+    from the clamped bottom, which a periodic cell does not have)."""
+    if model.periodic is not None:
+        return np.full(np.shape(x)[:-1], np.nan)
+    return nonaffinity(model, x)
 
 
 def linear_modulus(network) -> float:
@@ -85,7 +127,9 @@ def linear_modulus(network) -> float:
     Parameters
     ----------
     network : ModelSpec, Scene or Model
-        A network scene; the shear protocol is added when it has none.
+        A network scene; the shear protocol is added when it has none.  A periodic cell
+        (``model.periodic``) gives :func:`femld.networks.periodic.periodic_modulus` at
+        ``gamma = 0``.
 
     Returns
     -------
@@ -94,6 +138,10 @@ def linear_modulus(network) -> float:
         linear stiffness (the reference state is stress-free), so this is the exact limit
         ``lim_{gamma -> 0} tau / gamma`` of the athermal response.
     """
+    if _model_spec(network).periodic is not None:
+        from .periodic import periodic_modulus
+
+        return periodic_modulus(_model(network, 0.0))
     model = _model(network, 1.0)  # unit strain: x0 carries Delta = H on the plate
     K = model.K.tocsc()
     rhs = -np.asarray(model.P.T @ (model.K_full @ model.x0))
@@ -104,11 +152,20 @@ def linear_modulus(network) -> float:
     return F / model.shear.height**2
 
 
+def _model_spec(obj) -> ModelSpec:
+    if isinstance(obj, Scene):
+        return obj.model
+    return obj.spec if isinstance(obj, Model) else obj
+
+
 def athermal_response(network, strains: Sequence[float], tol: float = 1e-9, max_halvings: int = 8):
     """Static equilibria along a strain path (continuation from one level to the next).
 
-    Returns a list of ``(gamma, F, Afn, q)``.  Each level's Newton iteration starts from the
-    previous equilibrium plus the affine increment of the strain, which keeps large strains
+    Returns a list of ``(gamma, F, Afn, q)``: ``F`` the plate force (``sigma_xy Ly^2`` in a
+    periodic cell, so that ``F / H^2`` is the stress in both; ``Afn`` is NaN there).  Each
+    level's Newton iteration starts from the previous equilibrium plus the affine increment of
+    the strain (in a periodic cell the state is already relative to the affine field, so from
+    the previous equilibrium itself), which keeps large strains
     within Newton's basin; when Newton fails the strain increment is halved (up to
     ``max_halvings`` times) and the intermediate equilibria are used as stepping stones.
 
@@ -133,7 +190,9 @@ def athermal_response(network, strains: Sequence[float], tol: float = 1e-9, max_
         if x_from is None:
             q0 = model.initial_q()
         else:
-            x_guess = x_from + model.affine_displacement(g - g_from)
+            x_guess = x_from
+            if model.periodic is None:
+                x_guess = x_from + model.affine_displacement(g - g_from)
             q0 = np.asarray(model.P.T @ (x_guess - model.x0))
         res = solve_static(model, q0=q0, tol=tol, max_iter=80)
         q = stable_minimum(model, res.q, tol)
@@ -157,8 +216,8 @@ def athermal_response(network, strains: Sequence[float], tol: float = 1e-9, max_
             if target == g:
                 break
             target = g  # stepping stone reached: try the level again from there
-        F = float(plate_force(model, x)[0])
-        afn = float(nonaffinity(model, x)[0])
+        F = float(_force(model, x)[0])
+        afn = float(_nonaffinity(model, x)[0])
         out.append((g, F, afn, res.q))
     return out
 
@@ -193,10 +252,11 @@ LOW_ACCEPTANCE = 0.1
 
 
 def _zero_variance_force(model, q0: np.ndarray) -> BoundObservable:
-    r"""The plate force with its Stein control variate, ``F~ = F + r(q) . y``, expanded about
-    the athermal equilibrium ``q0`` of the level (:class:`~femld.estimators.ZeroVariance`);
-    raises :class:`ModelError` where the tangent there is singular."""
-    obs = registry.observables.get("shear_force")
+    r"""The plate force (``stress_xy`` in a periodic cell) with its Stein control variate,
+    ``F~ = F + r(q) . y``, expanded about the athermal equilibrium ``q0`` of the level
+    (:class:`~femld.estimators.ZeroVariance`); raises :class:`ModelError` where the tangent
+    there is singular."""
+    obs = registry.observables.get(_stress_key(model))
     control = ZeroVariance(
         # about the sweep's own continuation equilibrium: Newton from the affine start does
         # not converge at large strain (the paper network at gamma = 0.5)
@@ -236,7 +296,7 @@ def _thermal_level(scene, model, i, q_eq, start, refine, progress, extra=()):
         progress,
         integrator=integ,
         run=level_run,
-        observe=["shear_force"],
+        observe=[_stress_key(model)],
     )
     sim.observables.extend(extra)
     state = None
@@ -252,7 +312,7 @@ def _thermal_level(scene, model, i, q_eq, start, refine, progress, extra=()):
         # physical bounds); ConvergenceError: the fast-DOF equilibrium inside a step that has
         # run away
         return None, None, ispec.dt, sim.start
-    bound = 10.0 * model.shear.height
+    bound = 10.0 * _height(model)
     if not np.all(np.isfinite(mean.mean)) or np.abs(mean.mean).max() > bound:
         return None, None, ispec.dt, sim.start
     return res, mean, ispec.dt, res.summary["start"]
@@ -479,9 +539,10 @@ def strain_sweep(
             )
     start = _resolve_start(scene, start, thermal)
     strains = [float(g) for g in strains]
-    unit = _model(scene.model, 1.0)  # one compile serves G0, the height and the checks
+    # one compile serves G0, the height and the checks (a periodic cell: at gamma = 0)
+    unit = _model(scene.model, 0.0 if scene.model.periodic is not None else 1.0)
     G0 = linear_modulus(unit)
-    H = unit.shear.height
+    H = _height(unit)
     points = [ShearPoint(gamma=g) for g in strains]
     warnings: list[str] = []
     use_zv = False
@@ -529,13 +590,16 @@ def strain_sweep(
                 )
                 continue
             obs = res.summary["observables"]
-            s = obs["shear_force"]
-            p.force, p.force_sem = s["mean"], s["sem"]
+            s = obs[_stress_key(model)]
+            # the plate force, or the virial stress of a periodic cell (F = sigma_xy H^2)
+            to_force = 1.0 if model.periodic is None else H**2
+            p.force, p.force_sem = s["mean"] * to_force, s["sem"] * to_force
             p.tau, p.tau_sem = p.force / H**2, p.force_sem / H**2
             p.n_samples = int(s["n_samples"])
             if ZV_KEY in obs:
-                p.force_zv, p.force_zv_sem = obs[ZV_KEY]["mean"], obs[ZV_KEY]["sem"]
-                p.tau_zv, p.tau_zv_sem = p.force_zv / H**2, p.force_zv_sem / H**2
+                zv, zv_sem = obs[ZV_KEY]["mean"] * to_force, obs[ZV_KEY]["sem"] * to_force
+                p.force_zv, p.force_zv_sem = zv, zv_sem
+                p.tau_zv, p.tau_zv_sem = zv / H**2, zv_sem / H**2
             p.acceptance = float(res.summary.get("acceptance", float("nan")))
             if p.acceptance < LOW_ACCEPTANCE:
                 warnings.append(
@@ -544,7 +608,7 @@ def strain_sweep(
                     "mostly those of the start; lower integrator.dt (femld validate "
                     "recommends one) and raise the step count"
                 )
-            p.afn = float(nonaffinity(model, mean.mean[None, :])[0])
+            p.afn = float(_nonaffinity(model, mean.mean[None, :])[0])
     starts = sorted({p.start for p in points if p.start is not None})
     meta = {
         # what the thermal runs started from (their summaries' "start"); None without any
