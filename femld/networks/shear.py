@@ -485,7 +485,11 @@ def strain_sweep(
     scene : Scene
         A network scene.  Thermal levels use its ``model.bath``, ``integrator`` and ``run``
         (``run.seed`` offset by the level index so that levels are independent); the shear
-        protocol is added (or its ``gamma`` replaced) level by level.
+        protocol is added (or its ``gamma`` replaced) level by level.  A periodic cell
+        (``model.periodic``) is strained through its Lees--Edwards ``gamma`` instead: ``tau``
+        is then the virial ``stress_xy`` (its zero-variance form with an exact sampler),
+        ``H`` the cell's ``Ly``, ``G0`` the periodic modulus, and the non-affinity columns are
+        NaN.
     strains : sequence of float
         Strain levels ``gamma``.
     thermal, athermal : bool
