@@ -82,3 +82,27 @@ def test_shear_cli_sweeps_a_periodic_scene(tmp_path):
 def test_plate_keys_on_a_periodic_cell_are_refused():
     with pytest.raises(ModelError, match="no plate protocol"):
         sheared(_lattice(), 0.1, start="affine")
+
+
+def test_brownian_rigid_modes_sweep_equals_the_pinned_one():
+    # the static part keeps the bath (a Brownian cell compiles only with axial drag) and its
+    # equilibria keep the thermal levels' DOFs; the stress does not see the rigid modes
+    bath = ThermalBath(kT=1e-3, xi=1.0, xi_axial=1.0)
+    spec = _lattice(jitter=0.1, seed=1, bath=bath)
+    free = spec.model_copy(
+        update={"periodic": spec.periodic.model_copy(update={"rigid_modes": "brownian"})}
+    )
+    strains = [1e-3, 0.05]
+    pinned = strain_sweep(Scene(model=spec), strains, thermal=False)
+    brown = strain_sweep(Scene(model=free), strains, thermal=False)
+    np.testing.assert_allclose(
+        brown.column("tau_athermal"), pinned.column("tau_athermal"), rtol=1e-8
+    )
+    assert brown.G0 == pytest.approx(pinned.G0, rel=1e-8)
+    scene = Scene(
+        model=free,
+        integrator=IntegratorSpec(type="metropolis", dt=0.01),
+        run=RunSpec(t_end=1.0, ensemble=8, sample_every=4, seed=3),
+    )
+    hot = strain_sweep(scene, [0.01], athermal=False)
+    assert np.isfinite(hot.column("tau")).all() and hot.points[0].start == "equilibrium"

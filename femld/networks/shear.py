@@ -243,8 +243,15 @@ class _MeanDisplacement(Reporter):
         return self.total / max(self.count, 1)
 
 
-#: summary key of the zero-variance plate force of a thermal level
+#: summary key of the zero-variance plate force of a thermal level (a periodic cell's:
+#: ``stress_xy:zv``, :func:`_zv_key`)
 ZV_KEY = "shear_force:zv"
+
+
+def _zv_key(model: Model) -> str:
+    return f"{_stress_key(model)}:zv"
+
+
 #: a Metropolis-adjusted level accepting fewer moves than this is named in the warnings: its
 #: members hardly leave their starting draws (at 0.1 a 400-step run moves each member ~40
 #: times), so its averages are mostly those of the start
@@ -260,12 +267,12 @@ def _zero_variance_force(model, q0: np.ndarray) -> BoundObservable:
     control = ZeroVariance(
         # about the sweep's own continuation equilibrium: Newton from the affine start does
         # not converge at large strain (the paper network at gamma = 0.5)
-        AthermalExpansion(model, ZV_KEY, q0=q0),
+        AthermalExpansion(model, _zv_key(model), q0=q0),
         lambda x: obs.fn(model, x, None),
         None if obs.grad is None else (lambda q: obs.grad(model, q, None)),
-        key=ZV_KEY,
+        key=_zv_key(model),
     )
-    return BoundObservable(ZV_KEY, obs, None, control)
+    return BoundObservable(_zv_key(model), obs, None, control)
 
 
 def _thermal_level(scene, model, i, q_eq, start, refine, progress, extra=()):
@@ -560,7 +567,11 @@ def strain_sweep(
     athermal_wall = 0.0
     if athermal or (thermal and (start == "equilibrium" or use_zv)):
         t0 = time.perf_counter()
-        cold = scene.model.model_copy(update={"bath": None})
+        # static solves use no bath; a cell with Brownian rigid modes keeps it, because it
+        # compiles only with axial drag (and its equilibria keep the thermal levels' DOFs)
+        pc = scene.model.periodic
+        brownian = pc is not None and pc.rigid_modes == "brownian"
+        cold = scene.model if brownian else scene.model.model_copy(update={"bath": None})
         for k, (p, (_, F, afn, q)) in enumerate(
             zip(points, athermal_response(cold, strains), strict=True)
         ):
@@ -600,8 +611,9 @@ def strain_sweep(
             p.force, p.force_sem = s["mean"] * to_force, s["sem"] * to_force
             p.tau, p.tau_sem = p.force / H**2, p.force_sem / H**2
             p.n_samples = int(s["n_samples"])
-            if ZV_KEY in obs:
-                zv, zv_sem = obs[ZV_KEY]["mean"] * to_force, obs[ZV_KEY]["sem"] * to_force
+            zv_key = _zv_key(model)
+            if zv_key in obs:
+                zv, zv_sem = obs[zv_key]["mean"] * to_force, obs[zv_key]["sem"] * to_force
                 p.force_zv, p.force_zv_sem = zv, zv_sem
                 p.tau_zv, p.tau_zv_sem = zv / H**2, zv_sem / H**2
             p.acceptance = float(res.summary.get("acceptance", float("nan")))
