@@ -37,9 +37,11 @@ stays stable while the tangent grows by less than a factor ``1/theta`` between r
 held at a strain level) the shared tangent is the natural linearisation and the accuracy is
 that of the per-member scheme to first order in the thermal excursion.  Where thermal members
 wander far from the ensemble mean that condition fails: a thermal 3D network of 1e4
-co-rotational elements (kT = 1, ``benchmarks/bench_periodic.py``) goes non-finite within 16
-steps with B = 8 even at a tenth of the paper's dt, while B = 1 (the member is its own mean)
-stays finite; run such networks with B = 1 per process or ``tangent: per-member``.
+fixed-frame elements (kT = 1, ``benchmarks/bench_periodic.py``) goes non-finite within 16
+steps with B = 8 even at a tenth of the paper's dt.  B = 1 (the member is its own mean)
+stayed finite over 150 steps, but eight members each on its own tangent refreshed every 5 or
+10 steps lost one by step 17: a tangent a few steps old is not safe there, so run such
+networks with ``tangent: per-member``.
 """
 
 from __future__ import annotations
