@@ -955,7 +955,10 @@ class Model:
         Central springs (``k_bend = 0``) below the Maxwell count leave many (a sub-isostatic
         network, whose zero linear modulus is a result, not an error); ``k_bend > 0`` linkers
         still leave each filament held by one linker free to turn about the linker's axis.
-        The rigid motions of whole connected parts are :meth:`free_rigid_modes`.
+        The rigid motions of whole connected parts are :meth:`free_rigid_modes`.  The count
+        is that of the linear (reference) stiffness: the geometric stiffness of pre-stretched
+        springs (``rest_length`` off the built distance) can stabilise a mechanism at first
+        order, which this count does not see.
 
         Returns
         -------
