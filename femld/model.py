@@ -831,7 +831,8 @@ class Model:
             vals.append(np.ones(len(nodes)))
             cols.append(np.full(len(nodes), a))
         rdofs = self.elements.rotation_dofs
-        for j, k in enumerate(([2] if dim == 2 else [0, 1, 2]) if rotations else []):
+        axes = ([2] if dim == 2 else [0, 1, 2]) if rotations else []
+        for j, k in enumerate(axes):
             omega = np.zeros(3)
             omega[k] = 1.0
             r = np.zeros((len(nodes), 3))
@@ -844,10 +845,9 @@ class Model:
             rows.append(nodes * nd + (rdofs[0] if dim == 2 else rdofs[k]))
             vals.append(np.ones(len(nodes)))
             cols.append(np.full(len(nodes), dim + j))
-        n_cols = dim + (len([2] if dim == 2 else [0, 1, 2]) if rotations else 0)
         R = sp.csc_matrix(
             (np.concatenate(vals), (np.concatenate(rows), np.concatenate(cols))),
-            shape=(self.n_full, n_cols),
+            shape=(self.n_full, dim + len(axes)),
         )
         return R, c
 
@@ -923,13 +923,16 @@ class Model:
         edge_of = {(int(a), int(b)): i for i, (a, b) in enumerate(zip(src, dst, strict=True))}
         gs = sp.coo_matrix((np.ones(len(src)), (src, dst)), shape=(n, n)).tocsr()
         size = max(float(np.ptp(self.X, axis=0).max()), 1e-300)
+        on_element = np.zeros(n, bool)
+        on_element[e.ravel()] = True
+        U = np.zeros((n, dim))  # each part writes only its own nodes, its root at 0
         out = []
         for i in range(k):
             nodes = np.flatnonzero(labels == i)
-            if len(nodes) == 1 or not np.isin(nodes, e).any():
+            if len(nodes) == 1 or not on_element[nodes].any():
                 continue
             order, pred = csg.breadth_first_order(gs, int(nodes[0]), directed=True)
-            U = np.zeros((n, dim))
+            U[order[0]] = 0.0
             for j in order[1:]:
                 U[j] = U[pred[j]] + vec[edge_of[(int(pred[j]), int(j))]]
             mine = labels[e[:, 0]] == i

@@ -13,8 +13,8 @@ burn-in only has to cover what the draw leaves out:
   anharmonic part of the distribution, of relative order ``kT / (barrier energy)``.  Modes of
   ``H`` without a meaningful Gaussian (zero or negative curvature, e.g. the rotation of a
   buckled filament about its axis in 3D, or a thermal amplitude above a tenth of the model's
-  size, as the largest DOF excursion of the mode) are not drawn: the members start at ``q_0``
-along them.
+  size, as the largest nodal translation of the mode) are not drawn: the members start at
+  ``q_0`` along them.
 
 ``run.start: reference`` starts from :meth:`Model.initial_q` (the reference configuration, or
 the affinely sheared network of a ``model.shear: {start: affine}`` scene).  Without a bath

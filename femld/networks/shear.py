@@ -178,9 +178,7 @@ def athermal_response(network, strains: Sequence[float], tol: float = 1e-9, max_
     """
     from ..static import ConvergenceError, solve_static, stable_minimum
 
-    spec = network.model if isinstance(network, Scene) else network
-    if isinstance(spec, Model):
-        spec = spec.spec
+    spec = _model_spec(network)
     out = []
     prev_x = None
     prev_g = 0.0
