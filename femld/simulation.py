@@ -34,6 +34,7 @@ from typing import Any
 import numpy as np
 
 from ._version import __version__
+from .errors import ConvergenceError
 from .integrators.base import Integrator, State
 from .observables import compile_observables, evaluate
 from .reporters.base import Snapshot
@@ -44,6 +45,7 @@ __all__ = [
     "Result",
     "NonFiniteError",
     "BoundsError",
+    "StepFailedError",
     "Interrupted",
     "Terminated",
     "summarize",
@@ -77,6 +79,11 @@ def physical_bounds(model, q: np.ndarray) -> tuple[float, float | None]:
         E0 = float(np.max(total_energy(model, q)))
         E_bound = E0 + Simulation.ENERGY_BOUND_KT * model.n_red * float(model.bath.kT)
     return x_bound, E_bound
+
+
+class StepFailedError(NonFiniteError):
+    """An implicit step could not be solved (its Newton iteration did not converge); ``result``
+    holds what was recorded before."""
 
 
 class BoundsError(NonFiniteError):
@@ -382,6 +389,12 @@ class Simulation:
                     # it, so numpy's warnings would only repeat it (and hide the message)
                     with np.errstate(all="ignore"):
                         new = integ.advance(state, target - state.step)
+                except ConvergenceError as e:
+                    raise StepFailedError(
+                        f"a step between step {state.step} (t = {state.t:.6g}) and step "
+                        f"{target} failed: {e}; {self._kept(times)}",
+                        result(state),
+                    ) from None
                 except ValueError as e:
                     if "infs or NaNs" not in str(e):
                         raise

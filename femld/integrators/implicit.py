@@ -69,7 +69,13 @@ class Implicit(Integrator):
     """Linearly implicit theta-method (see module docstring)."""
 
     name: ClassVar[str] = "implicit"
-    option_names: ClassVar[tuple[str, ...]] = ("theta", "stationary", "tangent", "tangent_every")
+    option_names: ClassVar[tuple[str, ...]] = (
+        "theta",
+        "stationary",
+        "tangent",
+        "tangent_every",
+        "solve",
+    )
     DENSE_MAX: ClassVar[int] = 400
     BLOCK_FLOATS: ClassVar[int] = 2_000_000
 
@@ -81,6 +87,7 @@ class Implicit(Integrator):
         stationary: str = "plain",
         tangent: str = "per-member",
         tangent_every: int = 10,
+        solve: str = "linear",
     ):
         super().__init__(
             model,
@@ -89,7 +96,23 @@ class Implicit(Integrator):
             stationary=stationary,
             tangent=tangent,
             tangent_every=tangent_every,
+            solve=solve,
         )
+        if solve not in ("linear", "newton"):
+            raise ModelError(
+                f"integrator.solve = {solve!r}; use 'linear' (one linearised solve per step) or "
+                "'newton' (backward Euler solved to convergence, theta: 1)"
+            )
+        self.newton = solve == "newton" and not model.linear
+        #: Newton iterations (largest over the members) summed over the steps taken, and steps
+        self.newton_iterations = 0
+        self.newton_steps = 0
+        if solve == "newton" and (float(theta) != 1.0 or tangent != "per-member"):
+            raise ModelError(
+                f"integrator.solve: newton solves backward Euler exactly (a minimisation, stable "
+                f"at any dt); it needs theta: 1 and tangent: per-member (got theta = {theta}, "
+                f"tangent = {tangent!r})"
+            )
         if tangent not in ("per-member", "shared"):
             raise ModelError(
                 f"integrator.tangent = {tangent!r}; use 'per-member' (exact linearisation of "
@@ -367,6 +390,11 @@ class Implicit(Integrator):
             if self.noisy:
                 z = rng.standard_normal((B, self.n_random))
                 rhs += z @ self._Sd.T if self.dense else (self._Sd @ z.T).T
+            if self.newton:
+                q = self._newton(q, rhs, step)
+                if not np.isfinite(q).all():
+                    return State(q=q, t=(step + 1) * self.dt, step=step + 1, rng=rng, extra=extra)
+                continue
             if self.shared:
                 self._shared_factor_for(q, step, extra)
                 dq = self._solve_shared(rhs)
@@ -389,3 +417,136 @@ class Implicit(Integrator):
                 # non-finite tangent, and the caller reports this state
                 return State(q=q, t=(step + 1) * self.dt, step=step + 1, rng=rng, extra=extra)
         return State(q=q, t=(state.step + n) * self.dt, step=state.step + n, rng=rng, extra=extra)
+
+    # -- backward Euler solved by Newton (solve: newton) ------------------------------------------
+    #: relative tolerance on the backward-Euler residual, against the step's own size
+    NEWTON_TOL = 1e-9
+    NEWTON_MAX_ITER = 40
+    #: scaled residual below which a full Newton step is taken without the energy test
+    NEWTON_NEAR = 1e-3
+
+    def _apply_C(self, d: np.ndarray) -> np.ndarray:
+        return d @ self._C.T if self.dense else (self._C @ d.T).T
+
+    def _merit(self, q: np.ndarray, q0: np.ndarray, b: np.ndarray) -> np.ndarray:
+        r"""Step potential ``Phi(q) = E(q) + (q - q0)^T C (q - q0) / (2 dt) - (q - q0)^T b /
+        dt`` (``E`` elastic energy minus load work, ``b`` the random load of the step); its
+        stationarity is the backward-Euler equation."""
+        from ..assembly import total_energy
+
+        d = q - q0
+        return (
+            total_energy(self.model, q)
+            + np.einsum("bi,bi->b", d, 0.5 * self._apply_C(d) - b) / self.dt
+        )
+
+    def _newton_directions(self, q, G, todo, shift):
+        """``-J^-1 G`` for the members ``todo``, ``J = C + W (K_t + shift I)``."""
+        w = self._w
+        if self.dense:
+            K = self._ta.dense(q[todo])
+            if np.any(shift[todo] > 0):
+                K = K + shift[todo][:, None, None] * np.eye(K.shape[-1])
+            A = self._C + w[:, None] * K
+            return -np.linalg.solve(A, G[todo][..., None])[..., 0]
+        Ws = sp.diags(w)
+        out = []
+        for b, Kb in zip(todo, self._ta.sparse(q[todo]), strict=True):
+            if shift[b] > 0:
+                Kb = Kb + shift[b] * sp.eye(Kb.shape[0], format="csc")
+            out.append(-sparse_solve(self._C + Ws @ Kb, G[b]))
+        return np.stack(out)
+
+    def _newton(self, q0: np.ndarray, rhs: np.ndarray, step: int) -> np.ndarray:
+        r"""One backward-Euler step ``C (q - q0) = W r(q) + b`` solved to convergence.
+
+        ``rhs = W r(q0) + b`` is the linearised step's right-hand side (``W = dt`` on rows with
+        drag, 1 on drag-free rows, where the equation is ``r(q) = 0``).  The solution minimises
+        the step potential :meth:`_merit`, so Newton (exact tangent) runs with a line search on
+        it; a direction that does not descend (the tangent indefinite there) is replaced by that
+        of ``K_t + mu I``.  Converged when the residual ``G = C (q - q0) - W r(q) - b`` is below
+        :data:`NEWTON_TOL` times the step's size ``max(|b|, |W r(q0)|)`` on rows with drag and
+        below ``PROJECTION_STRAIN_TOL max(EA)`` (an axial force) on drag-free rows.
+        """
+        from ..errors import ConvergenceError
+
+        w = self._w
+        r = self._fe.residual(q0)
+        b = rhs - w * r  # the random load (zero on drag-free rows)
+        B = q0.shape[0]
+        # force tolerance on the gradient G / W of the step potential: the axial force that a
+        # strain error PROJECTION_STRAIN_TOL makes, or NEWTON_TOL of the step's own forces
+        EA = self.model.elements.EA
+        f0 = np.maximum(np.abs(r).max(axis=1), np.abs(b / w).max(axis=1))
+        ftol = np.maximum(
+            PROJECTION_STRAIN_TOL * (float(np.max(EA)) if EA is not None else 0.0),
+            self.NEWTON_TOL * f0,
+        )
+        ftol = np.maximum(ftol, np.finfo(float).tiny)
+        q = q0.copy()
+        phi = None
+        project = self._Pfast is not None or self._fast_lu is not None
+        shift = np.zeros(B)
+        kmax = None
+        for it in range(self.NEWTON_MAX_ITER + 1):
+            G = self._apply_C(q - q0) - w * r - b
+            err = np.abs(G / w).max(axis=1) / ftol
+            todo = np.flatnonzero(~(err <= 1.0))
+            if todo.size == 0 or not np.isfinite(q).all():
+                self.newton_iterations += it
+                self.newton_steps += 1
+                return q
+            if it == self.NEWTON_MAX_ITER:
+                raise ConvergenceError(
+                    f"implicit (solve: newton), step {step + 1}: backward Euler did not converge "
+                    f"in {self.NEWTON_MAX_ITER} Newton iterations (largest force residual "
+                    f"{(err * ftol)[todo].max():.3g}, tolerance {ftol[todo].max():.3g}); lower "
+                    "integrator.dt"
+                )
+            d = self._newton_directions(q, G, todo, shift)
+            grad = G[todo] / w  # gradient of the step potential
+            slope = np.einsum("bi,bi->b", grad, d)
+            for _ in range(12):  # an indefinite tangent: shift it until d descends
+                bad = ~(slope < 0)
+                if not bad.any():
+                    break
+                if kmax is None:
+                    K0 = self._ta.sparse(q[:1])[0] if not self.dense else self._ta.dense(q[:1])[0]
+                    kmax = float(np.abs(K0.diagonal()).max())
+                ib = todo[bad]
+                shift[ib] = np.where(shift[ib] > 0, 10.0 * shift[ib], 1e-3 * kmax)
+                d[bad] = self._newton_directions(q, G, ib, shift)
+                slope[bad] = np.einsum("bi,bi->b", grad[bad], d[bad])
+            alpha = np.ones(len(todo))
+            near = err[todo] * ftol[todo] <= self.NEWTON_NEAR * f0[todo]
+            for _ in range(40):
+                qt = q.copy()
+                qt[todo] += alpha[:, None] * d
+                if project:
+                    # the drag-free DOFs back to equilibrium with the others frozen: the
+                    # linearised update leaves them an O(|d|^2) axial strain (the chords turn),
+                    # which full Newton would take several iterations to remove; this lowers
+                    # the step potential (it minimises U over those DOFs) and is cheap
+                    try:
+                        qt = self._project_fast(qt)
+                    except ConvergenceError:
+                        alpha *= 0.5
+                        continue
+                rt = self._fe.residual(qt)  # the whole batch (rounding independent of todo)
+                Gt = self._apply_C(qt[todo] - q0[todo]) - w * rt[todo] - b[todo]
+                ok = near & (np.linalg.norm(Gt / w, axis=1) < 0.5 * np.linalg.norm(grad, axis=1))
+                if not ok.all():
+                    if phi is None:
+                        phi = self._merit(q, q0, b)
+                    phit = self._merit(qt, q0, b)[todo]
+                    flat = np.abs(phit - phi[todo]) <= 1e-12 * np.abs(phi[todo])
+                    ok |= (phit <= phi[todo] + 1e-4 * alpha * slope) | (
+                        flat & (np.linalg.norm(Gt / w, axis=1) < np.linalg.norm(grad, axis=1))
+                    )
+                if ok.all() or alpha.min() < 2.0**-30:
+                    break
+                alpha[~ok] *= 0.5
+            q, r = qt, rt
+            phi = None
+            shift[todo] = 0.0
+        raise AssertionError("unreachable")
