@@ -25,6 +25,28 @@ Stationary statistics on linear models (mode with rate ``lambda``):
 ``2 kT (C + (theta - 1/2) dt K) / dt``), which makes the stationary distribution exact for any
 ``theta`` (linear models, consistent noise).
 
+``solve: newton`` (with ``theta: 1``) solves the backward-Euler equation
+``C (q^{j+1} - q^j) = W r(q^{j+1}) + sqrt(dt) S z^j`` to convergence instead of taking one
+linearised solve.  Its solution minimises the step potential
+
+.. math:: \Phi(q) = E(q) + \frac{(q - q^j)^T C (q - q^j)}{2 \Delta t}
+          - \frac{(q - q^j)^T \sqrt{\Delta t}\, S z^j}{\Delta t}
+
+(``E`` the elastic energy minus the work of the loads), so Newton with the exact tangent runs
+with a line search on ``Phi`` (a direction that does not descend is replaced by that of ``K_t +
+mu I``), and after every trial point the drag-free DOFs are brought back to equilibrium with the
+others frozen.  Converged when the gradient ``G / W`` is below ``PROJECTION_STRAIN_TOL max(EA)``
+(an axial force) or ``1e-9`` of the step's own forces.  What it removes is the linearisation's
+``O(|dq|^2)`` error per step, which a curved stiff constraint turns into a bias: on a closed,
+nearly inextensible filament (``networks.closed``, EA L^2 / kappa = 1e7, a random step of 0.2
+element lengths) the linearised step holds the mean tension at ``+2.0 sqrt(kT EA / L)``, the
+converged step at the start's value within its standard error.  Cost: 5 to 8 Newton
+iterations (a tangent and a factorisation each, per member) where the random step is a
+fifth of an element, two where it is far smaller; a step whose Newton does not converge in
+``NEWTON_MAX_ITER`` raises :class:`femld.errors.ConvergenceError` naming the step (runs stop
+there and keep their samples).  It keeps backward Euler's stationary variances
+``kT / (lambda (1 + lambda dt / 2))`` on linear modes (and a linear model takes the linear path).
+
 Cost: linear models factorise once (dense step matrices up to ``DENSE_MAX`` DOFs, sparse LU
 above); nonlinear models factorise ``C + theta dt K_t`` per ensemble member and step
 (batched dense LU for small models, sparse LU otherwise) with ``tangent: per-member``
@@ -53,6 +75,7 @@ import scipy.linalg as sla
 import scipy.sparse as sp
 
 from .. import registry
+from ..errors import ConvergenceError
 from ..linalg import sparse_lu, sparse_solve
 from ..model import ModelError
 from ..noise import element_factor_generator, noise_generator
@@ -419,7 +442,7 @@ class Implicit(Integrator):
         return State(q=q, t=(state.step + n) * self.dt, step=state.step + n, rng=rng, extra=extra)
 
     # -- backward Euler solved by Newton (solve: newton) ------------------------------------------
-    #: relative tolerance on the backward-Euler residual, against the step's own size
+    #: relative tolerance on the backward-Euler residual, against the step's own forces
     NEWTON_TOL = 1e-9
     NEWTON_MAX_ITER = 40
     #: scaled residual below which a full Newton step is taken without the energy test
@@ -464,12 +487,11 @@ class Implicit(Integrator):
         drag, 1 on drag-free rows, where the equation is ``r(q) = 0``).  The solution minimises
         the step potential :meth:`_merit`, so Newton (exact tangent) runs with a line search on
         it; a direction that does not descend (the tangent indefinite there) is replaced by that
-        of ``K_t + mu I``.  Converged when the residual ``G = C (q - q0) - W r(q) - b`` is below
-        :data:`NEWTON_TOL` times the step's size ``max(|b|, |W r(q0)|)`` on rows with drag and
-        below ``PROJECTION_STRAIN_TOL max(EA)`` (an axial force) on drag-free rows.
+        of ``K_t + mu I``.  Converged when every entry of the potential's gradient ``G / W``
+        (``G = C (q - q0) - W r(q) - b``, a force) is below the larger of ``PROJECTION_STRAIN_TOL
+        max(EA)`` (the axial force of that strain error) and :data:`NEWTON_TOL` times the step's
+        own forces ``max(|r(q0)|, |b / W|)``.
         """
-        from ..errors import ConvergenceError
-
         w = self._w
         r = self._fe.residual(q0)
         b = rhs - w * r  # the random load (zero on drag-free rows)

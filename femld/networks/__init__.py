@@ -15,6 +15,7 @@ Simple shear (``model.shear``) and strain sweeps live in :mod:`femld.networks.sh
 paper's network and run settings in :mod:`femld.networks.paper`.
 """
 
+from .closed import closed_filament, closed_filament_states, stored_fraction
 from .draw import draw_network, node_layout
 from .lattice import triangular_lattice, triangular_lattice_modulus
 from .mikado import NetworkStats, from_lines, mikado, network_stats
@@ -37,6 +38,9 @@ from .shear import (
 )
 
 __all__ = [
+    "closed_filament",
+    "closed_filament_states",
+    "stored_fraction",
     "mikado",
     "from_lines",
     "triangular_lattice",
