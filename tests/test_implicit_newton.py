@@ -94,11 +94,11 @@ def test_a_step_that_does_not_converge_stops_the_run_and_keeps_the_samples(monke
     calls = {"n": 0}
     real = Implicit._newton
 
-    def failing(self, q0, rhs, step):
+    def failing(self, q0, r0, rhs, step):
         calls["n"] += 1
         if step >= 30:
             raise ConvergenceError(f"implicit (solve: newton), step {step + 1}: test")
-        return real(self, q0, rhs, step)
+        return real(self, q0, r0, rhs, step)
 
     monkeypatch.setattr(Implicit, "_newton", failing)
     with pytest.raises(StepFailedError) as e:

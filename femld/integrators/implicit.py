@@ -32,20 +32,20 @@ linearised solve.  Its solution minimises the step potential
 .. math:: \Phi(q) = E(q) + \frac{(q - q^j)^T C (q - q^j)}{2 \Delta t}
           - \frac{(q - q^j)^T \sqrt{\Delta t}\, S z^j}{\Delta t}
 
-(``E`` the elastic energy minus the work of the loads), so Newton with the exact tangent runs
-with a line search on ``Phi`` (a direction that does not descend is replaced by that of ``K_t +
-mu I``), and after every trial point the drag-free DOFs are brought back to equilibrium with the
-others frozen.  Converged when the gradient ``G / W`` is below ``PROJECTION_STRAIN_TOL max(EA)``
-(an axial force) or ``1e-9`` of the step's own forces.  What it removes is the linearisation's
-``O(|dq|^2)`` error per step, which a curved stiff constraint turns into a bias: on a closed,
-nearly inextensible filament (``networks.closed``, EA L^2 / kappa = 1e7, a random step of 0.2
-element lengths) the linearised step holds the mean tension at ``+2.0 sqrt(kT EA / L)``, the
-converged step at the start's value within its standard error.  Cost: 5 to 8 Newton
-iterations (a tangent and a factorisation each, per member) where the random step is a
-fifth of an element, two where it is far smaller; a step whose Newton does not converge in
-``NEWTON_MAX_ITER`` raises :class:`femld.errors.ConvergenceError` naming the step (runs stop
-there and keep their samples).  It keeps backward Euler's stationary variances
-``kT / (lambda (1 + lambda dt / 2))`` on linear modes (and a linear model takes the linear path).
+(``E`` the elastic energy minus the work of the loads), so Newton with the exact tangent runs with
+a line search on ``Phi`` (a direction that does not descend is replaced by that of ``K_t + mu I``),
+and after every trial point the drag-free DOFs are brought back to equilibrium with the others
+frozen. Converged when the gradient ``G / W`` is below the larger of ``PROJECTION_STRAIN_TOL
+max(EA)`` (an axial force) and ``1e-9`` of the step's own forces. What it removes is the
+linearisation's ``O(|dq|^2)`` error per step, which a curved stiff constraint turns into a bias: on
+a closed, nearly inextensible filament (``networks.closed``, EA L^2 / kappa = 1e7, a random step of
+0.2 element lengths) the linearised step holds the mean tension at ``+2.0 sqrt(kT EA / L)``, the
+converged step at the start's value within its standard error. Cost: 5 to 8 Newton iterations (a
+tangent and a factorisation each, per member) where the random step is a fifth of an element, two
+where it is far smaller; a step whose Newton does not converge in ``NEWTON_MAX_ITER`` raises
+:class:`femld.errors.ConvergenceError` naming the step (runs stop there and keep their samples). It
+keeps backward Euler's stationary variances ``kT / (lambda (1 + lambda dt / 2))`` on linear modes
+(and a linear model takes the linear path).
 
 Cost: linear models factorise once (dense step matrices up to ``DENSE_MAX`` DOFs, sparse LU
 above); nonlinear models factorise ``C + theta dt K_t`` per ensemble member and step
@@ -404,7 +404,8 @@ class Implicit(Integrator):
         w, rw = self._w, self._rhs_w
         for k in range(n):
             step = state.step + k
-            rhs = self._fe.residual(q) * rw
+            r0 = self._fe.residual(q)
+            rhs = r0 * rw
             if not np.isfinite(rhs).all():
                 # the force overflowed at a finite but runaway state: the step would give NaN
                 # there, and the solves below refuse non-finite input; stop at that step
@@ -414,7 +415,7 @@ class Implicit(Integrator):
                 z = rng.standard_normal((B, self.n_random))
                 rhs += z @ self._Sd.T if self.dense else (self._Sd @ z.T).T
             if self.newton:
-                q = self._newton(q, rhs, step)
+                q = self._newton(q, r0, rhs, step)
                 if not np.isfinite(q).all():
                     return State(q=q, t=(step + 1) * self.dt, step=step + 1, rng=rng, extra=extra)
                 continue
@@ -480,20 +481,19 @@ class Implicit(Integrator):
             out.append(-sparse_solve(self._C + Ws @ Kb, G[b]))
         return np.stack(out)
 
-    def _newton(self, q0: np.ndarray, rhs: np.ndarray, step: int) -> np.ndarray:
+    def _newton(self, q0: np.ndarray, r: np.ndarray, rhs: np.ndarray, step: int) -> np.ndarray:
         r"""One backward-Euler step ``C (q - q0) = W r(q) + b`` solved to convergence.
 
-        ``rhs = W r(q0) + b`` is the linearised step's right-hand side (``W = dt`` on rows with
-        drag, 1 on drag-free rows, where the equation is ``r(q) = 0``).  The solution minimises
-        the step potential :meth:`_merit`, so Newton (exact tangent) runs with a line search on
-        it; a direction that does not descend (the tangent indefinite there) is replaced by that
-        of ``K_t + mu I``.  Converged when every entry of the potential's gradient ``G / W``
+        ``r = r(q0)``; ``rhs = W r(q0) + b`` is the linearised step's right-hand side (``W = dt``
+        on rows with drag, 1 on drag-free rows, where the equation is ``r(q) = 0``). The solution
+        minimises the step potential :meth:`_merit`, so Newton (exact tangent) runs with a line
+        search on it; a direction that does not descend (the tangent indefinite there) is replaced
+        by that of ``K_t + mu I``. Converged when every entry of the potential's gradient ``G / W``
         (``G = C (q - q0) - W r(q) - b``, a force) is below the larger of ``PROJECTION_STRAIN_TOL
         max(EA)`` (the axial force of that strain error) and :data:`NEWTON_TOL` times the step's
         own forces ``max(|r(q0)|, |b / W|)``.
         """
         w = self._w
-        r = self._fe.residual(q0)
         b = rhs - w * r  # the random load (zero on drag-free rows)
         B = q0.shape[0]
         # force tolerance on the gradient G / W of the step potential: the axial force that a
