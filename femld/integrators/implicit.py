@@ -40,12 +40,12 @@ max(EA)`` (an axial force) and ``1e-9`` of the step's own forces. What it remove
 linearisation's ``O(|dq|^2)`` error per step, which a curved stiff constraint turns into a bias: on
 a closed, nearly inextensible filament (``networks.closed``, EA L^2 / kappa = 1e7, a random step of
 0.2 element lengths) the linearised step holds the mean tension at ``+2.0 sqrt(kT EA / L)``, the
-converged step at the start's value within its standard error. Cost: 5 to 8 Newton iterations (a
-tangent and a factorisation each, per member) where the random step is a fifth of an element, two
-where it is far smaller; a step whose Newton does not converge in ``NEWTON_MAX_ITER`` raises
-:class:`femld.errors.ConvergenceError` naming the step (runs stop there and keep their samples). It
-keeps backward Euler's stationary variances ``kT / (lambda (1 + lambda dt / 2))`` on linear modes
-(and a linear model takes the linear path).
+converged step at the start's value within its standard error. Cost: Newton iterations (a tangent
+and a factorisation each, per member) of 5.8, 4.6, 4.0 and 3.2 per step there at random steps of
+0.23, 0.07, 0.02 and 0.007 element lengths; a step whose Newton does not converge in
+``NEWTON_MAX_ITER`` raises :class:`femld.errors.ConvergenceError` naming the step (runs stop there
+and keep their samples). It keeps backward Euler's stationary variances ``kT / (lambda (1 + lambda
+dt / 2))`` on linear modes (and a linear model takes the linear path).
 
 Cost: linear models factorise once (dense step matrices up to ``DENSE_MAX`` DOFs, sparse LU
 above); nonlinear models factorise ``C + theta dt K_t`` per ensemble member and step
