@@ -381,6 +381,11 @@ class Implicit(Integrator):
             return sla.lu_solve(lu, rhs.T).T
         return lu.solve(np.ascontiguousarray(rhs.T)).T
 
+    @property
+    def _has_fast_projection(self) -> bool:
+        """Whether drag-free DOFs are re-equilibrated after a step (:meth:`_project_fast`)."""
+        return self._Pfast is not None or self._fast_lu is not None
+
     def _project_fast(self, q: np.ndarray) -> np.ndarray:
         """Restore equilibrium of the drag-free DOFs (exact in one solve for quadratic U)."""
         if self._fast_newton is not None:
@@ -434,7 +439,7 @@ class Implicit(Integrator):
                     ]
                 )
             q = q + dq
-            if self._Pfast is not None or self._fast_lu is not None:
+            if self._has_fast_projection:
                 q = self._project_fast(q)
             if not np.isfinite(q).all():
                 # stop at the step that diverged: the next factorisation would refuse the
@@ -507,7 +512,6 @@ class Implicit(Integrator):
         ftol = np.maximum(ftol, np.finfo(float).tiny)
         q = q0.copy()
         phi = None
-        project = self._Pfast is not None or self._fast_lu is not None
         shift = np.zeros(B)
         kmax = None
         for it in range(self.NEWTON_MAX_ITER + 1):
@@ -541,10 +545,11 @@ class Implicit(Integrator):
                 slope[bad] = np.einsum("bi,bi->b", grad[bad], d[bad])
             alpha = np.ones(len(todo))
             near = err[todo] * ftol[todo] <= self.NEWTON_NEAR * f0[todo]
+            grad_norm = np.linalg.norm(grad, axis=1)
             for _ in range(40):
                 qt = q.copy()
                 qt[todo] += alpha[:, None] * d
-                if project:
+                if self._has_fast_projection:
                     # the drag-free DOFs back to equilibrium with the others frozen: the
                     # linearised update leaves them an O(|d|^2) axial strain (the chords turn),
                     # which full Newton would take several iterations to remove; this lowers
@@ -556,14 +561,15 @@ class Implicit(Integrator):
                         continue
                 rt = self._fe.residual(qt)  # the whole batch (rounding independent of todo)
                 Gt = self._apply_C(qt[todo] - q0[todo]) - w * rt[todo] - b[todo]
-                ok = near & (np.linalg.norm(Gt / w, axis=1) < 0.5 * np.linalg.norm(grad, axis=1))
+                trial_norm = np.linalg.norm(Gt / w, axis=1)
+                ok = near & (trial_norm < 0.5 * grad_norm)
                 if not ok.all():
                     if phi is None:
                         phi = self._merit(q, q0, b)
                     phit = self._merit(qt, q0, b)[todo]
                     flat = np.abs(phit - phi[todo]) <= 1e-12 * np.abs(phi[todo])
                     ok |= (phit <= phi[todo] + 1e-4 * alpha * slope) | (
-                        flat & (np.linalg.norm(Gt / w, axis=1) < np.linalg.norm(grad, axis=1))
+                        flat & (trial_norm < grad_norm)
                     )
                 if ok.all() or alpha.min() < 2.0**-30:
                     break
