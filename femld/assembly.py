@@ -630,8 +630,14 @@ class TangentAssembler:
 
     def dense(self, q: np.ndarray) -> np.ndarray:
         """Tangents (B, n, n)."""
-        data = (self.Qp @ self.element_tangents(q).T).T  # (B, nnz)
-        out = np.zeros((q.shape[0], self.n * self.n))
+        return self.assemble_dense(self.element_tangents(q))
+
+    def assemble_dense(self, Ke: np.ndarray) -> np.ndarray:
+        """Reduced matrices (B, n, n) of element matrices ``Ke`` (B, n_el, k, k) or (B, n_el k
+        k) (any per-element matrices in the global element DOFs, e.g. a part of the tangent)."""
+        B = Ke.shape[0]
+        data = (self.Qp @ Ke.reshape(B, -1).T).T  # (B, nnz)
+        out = np.zeros((B, self.n * self.n))
         out[:, self.pattern] = data
         return out.reshape(-1, self.n, self.n)
 

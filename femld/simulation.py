@@ -517,6 +517,7 @@ class Simulation:
             "active_terms": list(model.terms),
             "femld_version": __version__,
         }
+        out.update(self.integrator.summary_items(r.state))
         warns = list(self.warnings)
         if r.state.accepted is not None and r.state.step > 0:
             acc = float(r.state.accepted.mean() / r.state.step)

@@ -180,3 +180,26 @@ class ElementBatch(ABC):
     @abstractmethod
     def axial_strain(self, xe: np.ndarray) -> np.ndarray:
         """Element-averaged axial (membrane) strain, shape (..., n_el)."""
+
+    # -- stretching coordinates (the exact sampler's stiff-shell projection) ---------------------
+    @property
+    def stretch_coordinates(self) -> bool:
+        r"""True when the stretching energy is exactly ``EA l0 eps^2 / 2`` in the element-averaged
+        strain :meth:`axial_strain` and the type gives :meth:`axial_strain_gradient` and
+        :meth:`axial_geometric_stiffness`: the ``metropolis`` sampler can then project its
+        proposals onto the stiff shells ``eps ~ 0`` (:mod:`femld.stiff`).  A type that does not
+        (the default) is sampled with the linearised proposal alone."""
+        return False
+
+    def axial_strain_gradient(self, xe: np.ndarray) -> np.ndarray:
+        r""":math:`\partial\varepsilon_e / \partial x_e` of :meth:`axial_strain` in the global
+        element DOFs, shape (..., n_el, 2 node_dofs) [1 / length for translations]."""
+        raise NotImplementedError(f"element {self.name!r} gives no axial strain gradient")
+
+    def axial_geometric_stiffness(self, xe: np.ndarray) -> np.ndarray:
+        r"""The part :math:`EA\,l_0\,\varepsilon\,\partial^2\varepsilon/\partial x^2` of
+        :meth:`tangent_stiffness` (the axial force times the curvature of the strain), shape
+        (..., n_el, 2 nd, 2 nd).  The tangent without it, :math:`K_b + EA\,l_0\,\nabla\varepsilon
+        \nabla\varepsilon^T`, is the Gauss-Newton tangent of the stretching energy: it does not
+        change with the thermal tension fluctuations of a stiff filament."""
+        raise NotImplementedError(f"element {self.name!r} gives no axial geometric stiffness")

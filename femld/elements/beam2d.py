@@ -327,14 +327,13 @@ class Beam2D(ElementBatch):
         f2 = k["N"][..., None] * k["e"] - ((k["M1"] + k["M2"]) / k["l"])[..., None] * k["n"]
         return np.concatenate([-f2, k["M1"][..., None], f2, k["M2"][..., None]], axis=-1)
 
-    def _cr_tangent(self, xe: np.ndarray) -> np.ndarray:
-        k = self._cr_state(xe)
-        l, e, n, p1, p2 = k["l"], k["e"], k["n"], k["p1"], k["p2"]
-        l0, EA, EI = self.length, self.EA, self.EI
+    @staticmethod
+    def _cr_jacobian(k: dict[str, np.ndarray]) -> np.ndarray:
+        """``J = dg/dx`` of ``g = (l, phi_1, phi_2)``, columns ``(d1, theta1, d2, theta2)``."""
+        l, e, n = k["l"], k["e"], k["n"]
         nl = n / l[..., None]
         zero, one = np.zeros_like(l), np.ones_like(l)
-        # J = dg/dx, rows (l, phi_1, phi_2), columns (d1, theta1, d2, theta2)
-        J = np.stack(
+        return np.stack(
             [
                 np.concatenate([-e, zero[..., None], e, zero[..., None]], axis=-1),
                 np.concatenate([nl, one[..., None], -nl, zero[..., None]], axis=-1),
@@ -342,21 +341,43 @@ class Beam2D(ElementBatch):
             ],
             axis=-2,
         )
+
+    def _cr_strain_coefficients(self, k: dict[str, np.ndarray]) -> np.ndarray:
+        """``d eps / dg`` for ``g = (l, phi_1, phi_2)``, shape (..., n_el, 3)."""
+        bow, p1, p2 = self._bow, k["p1"], k["p2"]
+        one = np.ones_like(p1)
+        return np.stack(
+            [one / self.length, bow * (4 * p1 - p2) / 30.0, bow * (4 * p2 - p1) / 30.0], axis=-1
+        )
+
+    def _cr_tangent(self, xe: np.ndarray, geometric_only: bool = False) -> np.ndarray:
+        """The co-rotational tangent; with ``geometric_only`` only its part ``EA l0 eps
+        d2eps/dx2`` (the terms proportional to the axial force ``N = EA eps``)."""
+        k = self._cr_state(xe)
+        l, e, n, p1, p2 = k["l"], k["e"], k["n"], k["p1"], k["p2"]
+        l0, EA, EI = self.length, self.EA, self.EI
+        J = self._cr_jacobian(k)
         bow = self._bow
-        a = np.stack([one / l0, bow * (4 * p1 - p2) / 30.0, bow * (4 * p2 - p1) / 30.0], axis=-1)
         EAl0 = EA * l0
-        HU = EAl0[:, None, None] * (a[..., :, None] * a[..., None, :])
         Hq = np.array([[4.0, -1.0], [-1.0, 4.0]]) / 30.0
-        Hb = np.array([[4.0, 2.0], [2.0, 4.0]])
-        HU[..., 1:, 1:] += (EAl0 * k["eps"] * bow)[..., None, None] * Hq + (EI / l0)[
-            :, None, None
-        ] * Hb
+        Nq = (EAl0 * k["eps"] * bow)[..., None, None] * Hq  # N l0 d2(bow strain)/dphi2
+        if geometric_only:
+            HU = np.zeros(l.shape + (3, 3))
+            HU[..., 1:, 1:] = Nq
+            # the axial force's share of the end moments M1 + M2: N l0 bow (p1 + p2) / 10
+            Msum = EAl0 * k["eps"] * bow * (p1 + p2) / 10.0
+        else:
+            a = self._cr_strain_coefficients(k)
+            HU = EAl0[:, None, None] * (a[..., :, None] * a[..., None, :])
+            Hb = np.array([[4.0, 2.0], [2.0, 4.0]])
+            HU[..., 1:, 1:] += Nq + (EI / l0)[:, None, None] * Hb
+            Msum = k["M1"] + k["M2"]
         K = np.swapaxes(J, -1, -2) @ (HU @ J)
         # sum_k dU/dg_k d2g_k/dx2: d2l/dc2 = n n^T / l, d2phi_i/dc2 = (n e^T + e n^T) / l^2
         ne = n[..., :, None] * e[..., None, :]
-        G = (k["N"] / l)[..., None, None] * (n[..., :, None] * n[..., None, :]) + (
-            (k["M1"] + k["M2"]) / l**2
-        )[..., None, None] * (ne + np.swapaxes(ne, -1, -2))
+        G = (k["N"] / l)[..., None, None] * (n[..., :, None] * n[..., None, :]) + (Msum / l**2)[
+            ..., None, None
+        ] * (ne + np.swapaxes(ne, -1, -2))
         t1, t2 = np.array([0, 1]), np.array([3, 4])
         K[..., t1[:, None], t1[None, :]] += G
         K[..., t2[:, None], t2[None, :]] += G
@@ -377,6 +398,43 @@ class Beam2D(ElementBatch):
         d, du = self._strain_parts(xl)
         Gd = np.einsum("eij,...ej->...ei", self._h["geom"], d)
         return du + 0.5 * np.einsum("...ei,...ei->...e", d, Gd) / self.length
+
+    @property
+    def stretch_coordinates(self) -> bool:
+        """The averaged membrane strain (both frames) carries the stretching energy
+        ``EA l0 eps^2 / 2`` exactly; ``membrane: full`` integrates it pointwise."""
+        return self.EA is not None and self.membrane == "averaged"
+
+    def _require_stretch(self) -> None:
+        if not self.stretch_coordinates:
+            raise NotImplementedError(
+                f"element {self.name!r}: stretching coordinates need material.EA and the "
+                "averaged membrane strain"
+            )
+
+    def axial_strain_gradient(self, xe: np.ndarray) -> np.ndarray:
+        self._require_stretch()
+        if self.frame == "corotational":
+            k = self._cr_state(xe)
+            return np.einsum(
+                "...g,...gi->...i", self._cr_strain_coefficients(k), self._cr_jacobian(k)
+            )
+        xl = self._local(xe)
+        d, _ = self._strain_parts(xl)
+        gl = np.zeros_like(xl)
+        gl[..., 0] = -1.0 / self.length
+        gl[..., 3] = 1.0 / self.length
+        gl[..., _TR] = np.einsum("eij,...ej->...ei", self._h["geom"], d) / self.length[:, None]
+        return np.einsum("eji,...ej->...ei", self.T, gl)
+
+    def axial_geometric_stiffness(self, xe: np.ndarray) -> np.ndarray:
+        self._require_stretch()
+        if self.frame == "corotational":
+            return self._cr_tangent(xe, geometric_only=True)
+        N = self.EA * self.axial_strain(xe)  # EA l0 eps * d2eps = N G (transverse block)
+        Kl = np.zeros(xe.shape + (6,))
+        Kl[..., _TR[:, None], _TR[None, :]] = N[..., None, None] * self._h["geom"]
+        return self._to_global(Kl)
 
     def energy(self, xe: np.ndarray) -> np.ndarray:
         if self.frame == "corotational":

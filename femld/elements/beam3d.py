@@ -406,12 +406,13 @@ class Beam3D(ElementBatch):
         Ub = (self.EI / l0) * (2 * _dot(f1, f1) + 2 * _dot(f1, f2) + 2 * _dot(f2, f2))
         return 0.5 * self.EA * l0 * k["eps"] ** 2 + Ub
 
-    def _cr_force(self, xe):
+    def _cr_force(self, xe, bending: bool = True):
+        """Gradient of the energy; without ``bending`` that of the stretching energy alone."""
         k = self._cr_state(xe)
         l0 = self.length
         f1, f2, e, l = k["phi1"], k["phi2"], k["e"], k["l"]
         Nl0 = (self.EA * l0 * k["eps"] * self._bow)[..., None] / 30.0
-        EIl = (self.EI / l0)[:, None]
+        EIl = (self.EI / l0)[:, None] * (1.0 if bending else 0.0)
         G = {
             1: Nl0 * (4 * f1 - f2) + EIl * (4 * f1 + 2 * f2),  # dU/dphi_1
             2: Nl0 * (4 * f2 - f1) + EIl * (4 * f2 + 2 * f1),
@@ -441,13 +442,13 @@ class Beam3D(ElementBatch):
                 out.append(gc)
         return np.concatenate(out, axis=-1)
 
-    def _cr_tangent(self, xe, columns=None):
-        """Complex-step derivative of the analytic gradient: exact to rounding (no subtractive
-        cancellation).  The translations enter only through the chord ``c = c0 + u_2 - u_1``,
-        so three steps along ``u_2`` give all six translation columns (``dK/du_1 = -dK/du_2``);
-        each rotation column takes one step.  ``columns`` (element DOF positions) limits the
-        work to those columns and their transposed rows; other entries are then zero."""
-        cols = np.arange(12) if columns is None else np.asarray(columns, dtype=np.int64)
+    def _cr_steps(self, xe, cols):
+        """Complex-step perturbations of ``xe`` for the element DOF positions ``cols``.
+
+        The translations enter only through the chord ``c = c0 + u_2 - u_1``, so three steps
+        along ``u_2`` give all six translation columns (``d/du_1 = -d/du_2``); each rotation
+        column takes one step.  Returns ``(xc, trans, rot)``: the stacked complex states (steps
+        first), whether the translations are among the steps, and the rotation positions."""
         trans = bool(np.isin(cols, (0, 1, 2, 6, 7, 8)).any())
         rot = [int(j) for j in cols if j in (3, 4, 5, 9, 10, 11)]
         steps = ([6, 7, 8] if trans else []) + rot
@@ -456,7 +457,17 @@ class Beam3D(ElementBatch):
         xc = xe[None].astype(complex) + 1j * _CSTEP * E.reshape(
             (len(steps),) + (1,) * (xe.ndim - 1) + (12,)
         )
-        dF = np.moveaxis(self._cr_force(xc).imag / _CSTEP, 0, -1)  # (..., n_el, 12, steps)
+        return xc, trans, rot
+
+    def _cr_tangent(self, xe, columns=None, bending: bool = True):
+        """Complex-step derivative of the analytic gradient: exact to rounding (no subtractive
+        cancellation).  The translations enter only through the chord ``c = c0 + u_2 - u_1``,
+        so three steps along ``u_2`` give all six translation columns (``dK/du_1 = -dK/du_2``);
+        each rotation column takes one step.  ``columns`` (element DOF positions) limits the
+        work to those columns and their transposed rows; other entries are then zero."""
+        cols = np.arange(12) if columns is None else np.asarray(columns, dtype=np.int64)
+        xc, trans, rot = self._cr_steps(xe, cols)
+        dF = np.moveaxis(self._cr_force(xc, bending).imag / _CSTEP, 0, -1)  # (..., 12, steps)
         K = np.zeros(xe.shape + (12,))
         if trans:
             K[..., 6:9] = dF[..., :3]
@@ -482,6 +493,47 @@ class Beam3D(ElementBatch):
         if self.frame == "corotational":
             return self._cr_tangent(xe, columns)
         return self.tangent_stiffness(xe)
+
+    # -- stretching coordinates -------------------------------------------------------------------
+    @property
+    def stretch_coordinates(self) -> bool:
+        """The averaged membrane strain (both frames) carries the stretching energy
+        ``EA l0 eps^2 / 2`` exactly; ``membrane: full`` integrates it pointwise."""
+        return self.EA is not None and self.membrane == "averaged"
+
+    def _require_stretch(self) -> None:
+        if not self.stretch_coordinates:
+            raise NotImplementedError(
+                f"element {self.name!r}: stretching coordinates need material.EA and the "
+                "averaged membrane strain"
+            )
+
+    def axial_strain_gradient(self, xe: np.ndarray) -> np.ndarray:
+        """Fixed frame: ``L^T (a + M q)`` in closed form; co-rotational: the complex-step
+        derivative of the analytic strain (exact to rounding, 9 complex strain evaluations)."""
+        self._require_stretch()
+        if self.frame == "corotational":
+            xc, _, rot = self._cr_steps(xe, np.arange(12))
+            d = np.moveaxis(self._cr_state(xc)["eps"].imag / _CSTEP, 0, -1)  # (..., n_el, 9)
+            g = np.zeros(xe.shape)
+            g[..., 6:9] = d[..., :3]
+            g[..., 0:3] = -d[..., :3]
+            g[..., rot] = d[..., 3:]
+            return g
+        _, J = self._strain(self._q(xe), self._Mavg)
+        return self._vec(J[..., 0, :])
+
+    def axial_geometric_stiffness(self, xe: np.ndarray) -> np.ndarray:
+        """Fixed frame: ``L^T (EA l0 eps M) L``; co-rotational: the complex-step tangent of the
+        stretching force minus its Gauss-Newton part ``EA l0 grad eps grad eps^T``."""
+        self._require_stretch()
+        if self.frame == "corotational":
+            g = self.axial_strain_gradient(xe)
+            EAl0 = (self.EA * self.length)[:, None, None]
+            return self._cr_tangent(xe, bending=False) - EAl0 * (g[..., :, None] * g[..., None, :])
+        eps, _ = self._strain(self._q(xe), self._Mavg)
+        c = (self.EA * self.length)[:, None, None] * eps[..., 0][..., None, None]
+        return self._mat(c * self._Mavg[:, 0])
 
     # -- finite deflection -------------------------------------------------------------------------
     def axial_strain(self, xe: np.ndarray) -> np.ndarray:

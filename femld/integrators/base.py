@@ -130,6 +130,10 @@ class Integrator(ABC):
             state = self.step(state)
         return state
 
+    def summary_items(self, state: State) -> dict[str, Any]:
+        """Items the run summary reports of this integrator at ``state`` (none by default)."""
+        return {}
+
     def describe(self) -> list[str]:
         lim = self.stability_limit()
         lines = [f"integrator: {self.name}, dt = {self.dt:.6g}"]

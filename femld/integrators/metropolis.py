@@ -72,6 +72,21 @@ __all__ = ["Metropolis", "pilot_dt", "TARGET_ACCEPTANCE"]
 
 #: acceptance rate that :func:`pilot_dt` aims for
 TARGET_ACCEPTANCE = 0.6
+#: ``proposal: auto`` projects where the shell pilot's ``(sum rho_j^2)^(1/2)`` reaches this:
+#: the variance of the linear proposal's log acceptance ratio that the shells alone cause
+SHELL_RATIO_MIN = 1.0
+#: noise draws of the shell pilot (deterministic: its own seeded stream)
+SHELL_PILOT_DRAWS = 16
+SHELL_PILOT_SEED = 20_261_222
+#: the projection solves the shells to this fraction of their thermal widths
+PROJECTION_TOL = 1e-9
+PROJECTION_MAX_ITER = 20
+#: the reverse projection must return to the start within this fraction of the move
+REVERSE_TOL = 1e-6
+#: smallest eigenvalue of the diagonally scaled ``Gs W`` for which a state is projected (below,
+#: e.g. at the straight reference state, where the shells' gradients vanish, the proposal from
+#: that state is the linear one)
+PROJECTION_MIN_EIG = 1e-8
 
 
 @dataclass
@@ -88,6 +103,13 @@ class _Point:
     A: object  # A itself, for the reverse density
     LN: np.ndarray | None  # (B, n_s, n_s) Cholesky factors of 2 kT N, when state dependent
     da: np.ndarray | None  # (B, n_s, n_f) linearised fast response -K_ff^-1 K_fs (warm start)
+    # the projected proposal (stiff shells, see the module docstring); None on the linear one
+    c: np.ndarray | None = None  # (B, m) stretching coordinates
+    Gs: np.ndarray | None = None  # (B, m, n_s) their total gradients on the slow DOFs
+    W: np.ndarray | None = None  # (B, n_s, m) projection directions A^-1 Gs^T
+    GWinv: np.ndarray | None = None  # (B, m, m) (Gs W)^-1
+    logdetGW: np.ndarray | None = None  # (B,) log det(Gs W)
+    proj: np.ndarray | None = None  # (B,) bool: the projection is defined at this state
 
     def take(self, other: _Point, acc: np.ndarray) -> _Point:
         """This point with the members ``acc`` replaced by those of ``other``."""
@@ -112,6 +134,12 @@ class _Point:
             A=self.A if self.A is other.A else mix(self.A, other.A),
             LN=mix(self.LN, other.LN),
             da=mix(self.da, other.da),
+            c=mix(self.c, other.c),
+            Gs=mix(self.Gs, other.Gs),
+            W=mix(self.W, other.W),
+            GWinv=mix(self.GWinv, other.GWinv),
+            logdetGW=mix(self.logdetGW, other.logdetGW),
+            proj=mix(self.proj, other.proj),
         )
 
 
@@ -133,7 +161,7 @@ class Metropolis(Integrator):
     """
 
     name: ClassVar[str] = "metropolis"
-    option_names: ClassVar[tuple[str, ...]] = ("theta",)
+    option_names: ClassVar[tuple[str, ...]] = ("theta", "proposal")
     #: the chain samples the model's Boltzmann distribution exactly (zero-variance estimators
     #: and equilibrium claims rely on it)
     exact_equilibrium: ClassVar[bool] = True
@@ -142,14 +170,20 @@ class Metropolis(Integrator):
     #: models, large ensembles); above, member by member (LU of ``A`` and its determinant at once)
     BATCH_MAX: ClassVar[int] = 64
 
-    def __init__(self, model, dt: float, theta: float | None = None):
+    def __init__(self, model, dt: float, theta: float | None = None, proposal: str = "auto"):
         if model.bath is None:
             raise ModelError(
                 "integrator metropolis samples the Boltzmann distribution exp(-U/kT) and needs "
                 "model.bath (a temperature); at zero temperature use integrator implicit "
                 "(relaxation dynamics) or `femld solve` (static equilibrium)"
             )
-        super().__init__(model, dt, theta=theta)
+        if proposal not in ("auto", "linear", "projected"):
+            raise ModelError(
+                f"integrator.proposal = {proposal!r}; use 'auto' (projected where the model has "
+                "stiff stretching shells, linear otherwise), 'linear' (the linearised implicit "
+                "step) or 'projected' (the step put back onto the stiff shells)"
+            )
+        super().__init__(model, dt, theta=theta, proposal=proposal)
         n = model.n_red
         self.nonlinear = not model.linear
         fast = model.fast_axial if self.nonlinear else np.zeros(0, np.int64)
@@ -211,6 +245,15 @@ class Metropolis(Integrator):
                     self._Kff_lu = sparse_lu(K0)
                 EA = model.elements.EA
                 self._tol = 1e-12 * (float(np.max(EA)) if EA is not None else 1.0)
+        #: the proposal in use, ``"linear"`` or ``"projected"`` (module docstring)
+        self.proposal = "linear"
+        #: why a model with stretching runs the linear proposal (None where it does not)
+        self.linear_reason = None
+        #: ``(sum_j rho_j^2)^(1/2)`` of the shell pilot (:meth:`_setup_projection`), or None
+        self.shell_ratio = None
+        self._stretch = None
+        if self.nonlinear and proposal != "linear":
+            self._setup_projection(proposal)
 
     # -- description -------------------------------------------------------------------------------
     def stability_limit(self) -> None:
@@ -222,6 +265,14 @@ class Metropolis(Integrator):
             "stability limit: none; exact Boltzmann equilibrium at any dt (Metropolis-Hastings "
             f"on a theta = {self.theta:g} implicit proposal)"
         )
+        if self.proposal == "projected":
+            lines.append(
+                f"proposal: projected onto {self._stretch.m} stretching shells (shell ratio "
+                f"{self.shell_ratio:.3g}: the linearised step would leave them by that many "
+                "thermal widths)"
+            )
+        elif self.linear_reason is not None:
+            lines.append(f"proposal: linear ({self.linear_reason})")
         return lines
 
     @classmethod
@@ -233,6 +284,72 @@ class Metropolis(Integrator):
     @classmethod
     def dt_variants(cls, model):
         return [(cls.name, {})] if model.bath is not None else []
+
+    # -- the projected proposal: set-up ------------------------------------------------------------
+    def _setup_projection(self, proposal: str) -> None:
+        """Build the stretching coordinates and decide the proposal (``auto``: projected where
+        the shell pilot's ratio reaches :data:`SHELL_RATIO_MIN`)."""
+        from ..stiff import stretch_coordinates
+
+        model = self.model
+        why = None
+        sc = None
+        if not self.dense:
+            why = (
+                f"the projected proposal is formed densely, up to {self.DENSE_MAX} slow DOFs "
+                f"(this model has {len(self.slow)})"
+            )
+        elif not model.elements.stretch_coordinates:
+            why = (
+                f"element {model.spec.element!r} gives no stretching coordinates here (they "
+                "need material.EA and element_options.membrane: averaged)"
+            )
+        else:
+            sc = stretch_coordinates(model, self.slow, self.fast)
+            if sc is None:
+                why = "the model has no stretching coordinate on its slow DOFs"
+        if why is not None:
+            if proposal == "projected":
+                raise ModelError(
+                    f"integrator.proposal = projected: {why}; use proposal: linear or auto"
+                )
+            self.linear_reason = why
+            return
+        self._stretch = sc
+        self._sigma = sc.sigma(self.kT)
+        self._Kgeo_mask = sc.element_mask.astype(float)[None, :, None, None]
+        self.shell_ratio = self._shell_pilot()
+        if proposal == "auto" and self.shell_ratio < SHELL_RATIO_MIN:
+            self._stretch = None
+            self.linear_reason = (
+                f"its stretching shells are thick against what one proposal leaves them by "
+                f"(shell ratio {self.shell_ratio:.2g} < {SHELL_RATIO_MIN:g})"
+            )
+            return
+        self.proposal = "projected"
+
+    def _shell_pilot(self) -> float:
+        r"""``(sum_j rho_j^2)^(1/2)``, ``rho_j = |<c_j(q + d) - c_j(q) - Gs_j d>| / sigma_j``: how
+        far the noise part ``d`` of one linearised proposal from the reference state leaves each
+        shell (second order in ``d``) in units of its thermal width.  :data:`SHELL_PILOT_DRAWS`
+        draws of a fixed stream, so the decision is a function of the model and ``dt``."""
+        sc, S, F = self._stretch, self.slow, self.fast
+        nd = SHELL_PILOT_DRAWS
+        q0 = np.repeat(np.asarray(self.model.initial_q(), float)[None], nd, axis=0)
+        with np.errstate(all="ignore"):
+            p = self._point(q0)
+            rng = np.random.Generator(np.random.PCG64(np.random.SeedSequence(SHELL_PILOT_SEED)))
+            xi = np.sqrt(self.dt) * self._noise(p, rng.standard_normal((nd, self.n_random)))
+            ds, da = self._solve(p, xi)
+            qb = p.q.copy()
+            qb[:, S] += ds
+            if da is not None:
+                qb[:, F] += da
+            qb, _, good = self._equilibrate(qb)
+            kap = sc.values(sc.element_dofs(qb)) - p.c - np.einsum("bms,bs->bm", p.Gs, ds)
+        kap = np.where(good[:, None], kap, np.nan)
+        rho = np.abs(np.nanmean(kap, axis=0)) / self._sigma
+        return float(np.sqrt(np.nansum(rho**2)))
 
     # -- one point ---------------------------------------------------------------------------------
     def _equilibrate(self, q: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -273,21 +390,33 @@ class Metropolis(Integrator):
         return q, r, good
 
     def _schur(self, q: np.ndarray):
-        """Dense ``H`` (B, n_s, n_s) and the fast response ``-K_ff^-1 K_fs`` at ``q``."""
+        """Dense ``H`` (B, n_s, n_s) and the fast response ``-K_ff^-1 K_fs`` at ``q``.
+
+        With the projected proposal ``H`` is the Schur complement of the tangent without the
+        axial geometric stiffness of the shells' elements (their Gauss-Newton tangent, which
+        does not follow the thermal tension: see the module docstring); the fast response is
+        always that of the full tangent (the exact derivative of the fast equilibrium)."""
         S, F = self.slow, self.fast
         Kt = self._ta.dense(q)
-        Kss = Kt[:, S][:, :, S]
+        if self._stretch is not None:
+            xe = self._fe.element_dofs(q)
+            Kg = self.model.elements.axial_geometric_stiffness(xe) * self._Kgeo_mask
+            Kop = Kt - self._ta.assemble_dense(Kg)
+        else:
+            Kop = Kt
+        Kss = Kop[:, S][:, :, S]
         if not len(F):
             return Kss, None
-        Ksf = Kt[:, S][:, :, F]
+        Ksf = Kop[:, S][:, :, F]
         Kfs = Kt[:, F][:, :, S]
         if self._Kff_inv is not None:
             X = self._Kff_inv @ Kfs
         else:
             X = np.linalg.solve(Kt[:, F][:, :, F], Kfs)
+        Xop = X if Kop is Kt else np.linalg.solve(Kop[:, F][:, :, F], Kop[:, F][:, :, S])
         # contiguous: a cached copy (``_Point.take``) must have the layout of a fresh one, or
         # the products that use it round differently and runs would depend on their splitting
-        return Kss - Ksf @ X, np.ascontiguousarray(-np.swapaxes(X, 1, 2))
+        return Kss - Ksf @ Xop, np.ascontiguousarray(-np.swapaxes(X, 1, 2))
 
     def _factor_dense(self, A: np.ndarray):
         B = A.shape[0]
@@ -342,7 +471,47 @@ class Metropolis(Integrator):
             )
         H = self._schur(q) if self.dense else q
         A, fac, logdetA, ok, LN, logdetN, da = self._operators(H)
-        return _Point(q, E, g, logdetA, logdetN, ok & good, fac, A, LN, da)
+        p = _Point(q, E, g, logdetA, logdetN, ok & good, fac, A, LN, da)
+        if self._stretch is not None:
+            self._shell_fields(p)
+        return p
+
+    def _shell_fields(self, p: _Point) -> None:
+        """The stretching coordinates at ``p``, their total gradients ``Gs`` on the slow DOFs,
+        the projection directions ``W = A^-1 Gs^T`` and ``Gs W`` (symmetric positive definite
+        where the gradients are independent; where they are not, ``p.proj`` is False and the
+        proposal from ``p`` is the linear one)."""
+        sc = self._stretch
+        xe = sc.element_dofs(p.q)
+        X = None if p.da is None else -np.swapaxes(p.da, 1, 2)
+        p.c = sc.values(xe)
+        p.Gs = sc.slow_gradients(xe, X)
+        W = self._solve_many(p.fac, np.swapaxes(p.Gs, 1, 2))
+        GW = p.Gs @ W
+        GW = 0.5 * (GW + np.swapaxes(GW, 1, 2))
+        d = np.sqrt(np.abs(np.diagonal(GW, axis1=1, axis2=2)))
+        with np.errstate(all="ignore"):
+            Gn = GW / (d[:, :, None] * d[:, None, :])
+            finite = np.all(np.isfinite(Gn), axis=(1, 2)) & np.all(d > 0, axis=1)
+            lam_min = np.full(len(GW), -np.inf)
+            if finite.any():
+                lam_min[finite] = np.linalg.eigvalsh(Gn[finite])[:, 0]
+        proj = finite & (lam_min > PROJECTION_MIN_EIG)
+        # where the projection is undefined the proposal is the linear one: W = 0, Gs W = I
+        eye = np.eye(GW.shape[1])
+        p.W = np.where(proj[:, None, None], W, 0.0)
+        GWs = np.where(proj[:, None, None], GW, eye)
+        p.GWinv = np.linalg.inv(GWs)
+        p.logdetGW = np.linalg.slogdet(GWs)[1]
+        p.proj = proj
+
+    def _solve_many(self, fac, R: np.ndarray) -> np.ndarray:
+        """``A^-1 R`` for every member, ``R`` (B, n_s, m) (dense path)."""
+        if isinstance(fac, np.ndarray):
+            return fac @ R
+        return np.stack(
+            [sla.lu_solve(f, r, check_finite=False) for f, r in zip(fac, R, strict=True)]
+        )
 
     def _operators(self, H):
         """``A``, its factor and log-determinant, and the noise factor, from the Schur tangent
@@ -507,34 +676,182 @@ class Metropolis(Integrator):
         dt, kT, S = self.dt, self.kT, self.slow
         sq = np.sqrt(dt)
         B = state.q.shape[0]
+        extra = dict(state.extra)
+        projected = self._stretch is not None
+        if projected:
+            failed = np.array(extra.get(self.FAILED_KEY, np.zeros(B, np.int64)), np.int64)
+            irreversible = np.array(
+                extra.get(self.IRREVERSIBLE_KEY, np.zeros(B, np.int64)), np.int64
+            )
         for _ in range(n):
             z = rng.standard_normal((B, self.n_random))
             u = rng.random(B)
             xi = sq * self._noise(cur, z)
             ds, da = self._solve(cur, xi - dt * cur.g)
-            qp = cur.q.copy()
-            qp[:, S] += ds
-            if da is not None:
-                qp[:, self.fast] += da  # linearised fast response: the Newton start
-            with np.errstate(all="ignore"):
-                new = self._point(qp)
-                fwd = -0.5 * self._noise_quadratic(cur, xi) / dt + cur.logdetA - 0.5 * cur.logdetN
-                wr = dt * new.g - self._apply(new, ds)
-                rev = -0.5 * self._noise_quadratic(new, wr) / dt + new.logdetA - 0.5 * new.logdetN
-                log_alpha = -(new.E - cur.E) / kT + rev - fwd
-                acc = new.ok & np.isfinite(log_alpha) & (np.log(u) < log_alpha)
+            if projected:
+                with np.errstate(all="ignore"):
+                    qp, moved = self._project(cur, ds)
+                    new = self._point(qp, equilibrate=False)
+                    fwd, _ = self._log_q(cur, new)
+                    rev, d_rev = self._log_q(new, cur)
+                    log_alpha = -(new.E - cur.E) / kT + rev - fwd
+                    acc = new.ok & moved & np.isfinite(log_alpha) & (np.log(u) < log_alpha)
+                    # the reverse move must be the one the projection from the proposal finds
+                    # (the shells' equations can have several roots); only the moves that would
+                    # be accepted need the check
+                    back = self._returns(new, d_rev, cur, acc)
+                failed += ~moved
+                irreversible += acc & ~back
+                acc &= back
+            else:
+                qp = cur.q.copy()
+                qp[:, S] += ds
+                if da is not None:
+                    qp[:, self.fast] += da  # linearised fast response: the Newton start
+                with np.errstate(all="ignore"):
+                    new = self._point(qp)
+                    fwd = (
+                        -0.5 * self._noise_quadratic(cur, xi) / dt + cur.logdetA - 0.5 * cur.logdetN
+                    )
+                    wr = dt * new.g - self._apply(new, ds)
+                    rev = (
+                        -0.5 * self._noise_quadratic(new, wr) / dt + new.logdetA - 0.5 * new.logdetN
+                    )
+                    log_alpha = -(new.E - cur.E) / kT + rev - fwd
+                    acc = new.ok & np.isfinite(log_alpha) & (np.log(u) < log_alpha)
             self.last_log_alpha = log_alpha  # diagnostics only (not part of the state)
             if acc.any():
                 cur = cur.take(new, acc)
                 accepted += acc
         self._last = cur
+        if projected:
+            extra[self.FAILED_KEY] = failed
+            extra[self.IRREVERSIBLE_KEY] = irreversible
         return State(
             q=cur.q.copy(),
             t=(state.step + n) * self.dt,
             step=state.step + n,
             rng=rng,
             accepted=accepted,
+            extra=extra,
         )
+
+    # -- the projected proposal -------------------------------------------------------------------
+    #: :attr:`State.extra` keys of the per-member counts of proposals whose projection failed
+    #: (no root found: rejected) and of moves rejected by the reversibility check
+    FAILED_KEY = "metropolis_projection_failed"
+    IRREVERSIBLE_KEY = "metropolis_projection_irreversible"
+
+    def _project(self, p: _Point, ds: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        r"""Put the linearised step ``ds`` from ``p`` back onto the stiff shells.
+
+        Solves ``c(q + ds + W lam) = c(q) + Gs ds`` for ``lam`` (m,) by Newton's method with the
+        Jacobian ``Gs(q') W`` (the fast response of ``p`` in ``Gs``), the drag-free DOFs
+        re-equilibrated at every iterate.  Returns the states (B, n_red) and whether each
+        member converged (to :data:`PROJECTION_TOL` of the shells' widths within
+        :data:`PROJECTION_MAX_ITER` iterations); a member whose projection is undefined
+        (``p.proj`` False) takes the linear step.  Every iterate evaluates the whole batch, so
+        a member's result does not depend on the others."""
+        S, F, sc = self.slow, self.fast, self._stretch
+        B = ds.shape[0]
+        base = p.q.copy()
+        base[:, S] += ds
+        if p.da is not None:
+            base[:, F] += np.einsum("bsf,bs->bf", p.da, ds)
+        target = p.c + np.einsum("bms,bs->bm", p.Gs, ds)
+        tol = PROJECTION_TOL * self._sigma
+        X = None if p.da is None else -np.swapaxes(p.da, 1, 2)
+        lam = np.zeros((B, sc.m))
+        out = base.copy()
+        conv = np.zeros(B, bool)
+        settled = np.zeros(B, bool)
+        for it in range(PROJECTION_MAX_ITER + 1):
+            step = np.einsum("bsm,bm->bs", p.W, lam)
+            qt = base.copy()
+            qt[:, S] += step
+            if p.da is not None:
+                qt[:, F] += np.einsum("bsf,bs->bf", p.da, step)
+            qt, _, good = self._equilibrate(qt)
+            xe = sc.element_dofs(qt)
+            R = sc.values(xe) - target
+            now = ~settled & good & (~p.proj | np.all(np.abs(R) <= tol, axis=1))
+            out[now] = qt[now]
+            conv |= now
+            settled |= now | ~good | ~np.all(np.isfinite(R), axis=1)
+            if settled.all() or it == PROJECTION_MAX_ITER:
+                break
+            todo = np.flatnonzero(~settled)
+            J = sc.slow_gradients(xe[todo], None if X is None else X[todo]) @ p.W[todo]
+            try:
+                lam[todo] -= np.linalg.solve(J, R[todo][..., None])[..., 0]
+            except np.linalg.LinAlgError:
+                for i, b in enumerate(todo):
+                    try:
+                        lam[b] -= np.linalg.solve(J[i], R[b])
+                    except np.linalg.LinAlgError:
+                        settled[b] = True
+        return out, conv
+
+    def _log_q(self, frm: _Point, to: _Point) -> tuple[np.ndarray, np.ndarray]:
+        r"""Log density of the projected proposal ``frm -> to`` (up to a constant common to
+        both directions), and the linearised step ``d`` it came from.
+
+        The map ``d -> q'`` has the explicit inverse ``d = Delta - W lam``, ``lam = (Gs W)^-1
+        (c(q) + Gs Delta - c(q'))`` (``Delta = q' - q`` on the slow DOFs), and its Jacobian
+        determinant is ``det(Gs(q') W) / det(Gs(q) W)``, so the density is that of the
+        linearised step's Gaussian at ``d`` times that ratio."""
+        S, dt = self.slow, self.dt
+        D = to.q[:, S] - frm.q[:, S]
+        r = frm.c + np.einsum("bms,bs->bm", frm.Gs, D) - to.c
+        lam = np.einsum("bij,bj->bi", frm.GWinv, r)
+        d = D - np.einsum("bsm,bm->bs", frm.W, lam)
+        w = self._apply(frm, d) + dt * frm.g
+        sign, ldj = np.linalg.slogdet(to.Gs @ frm.W)
+        jac = np.where(frm.proj, ldj - frm.logdetGW, 0.0)
+        lq = -0.5 * self._noise_quadratic(frm, w) / dt + frm.logdetA - 0.5 * frm.logdetN + jac
+        return np.where(frm.proj & (sign == 0), -np.inf, lq), d
+
+    def _returns(self, new: _Point, d_rev: np.ndarray, cur: _Point, which: np.ndarray):
+        """Whether the projection of the reverse step ``d_rev`` from ``new`` lands on ``cur``
+        (checked for the members ``which``; True elsewhere)."""
+        out = np.ones(len(which), bool)
+        todo = np.flatnonzero(which)
+        if todo.size == 0:
+            return out
+        sub = _Point(**{k: _rows(v, todo) for k, v in vars(new).items()})
+        q_back, conv = self._project(sub, d_rev[todo])
+        S = self.slow
+        dist = np.abs(q_back[:, S] - cur.q[todo][:, S]).max(axis=1)
+        size = np.abs(new.q[todo][:, S] - cur.q[todo][:, S]).max(axis=1)
+        out[todo] = conv & (dist <= REVERSE_TOL * size)
+        return out
+
+    def summary_items(self, state: State) -> dict:
+        """What the run summary reports of the sampler: the proposal, the shell pilot's ratio
+        and, with the projected proposal, the counts of failed and irreversible projections."""
+        out = {"proposal": self.proposal}
+        if self.shell_ratio is not None:
+            out["shell_ratio"] = self.shell_ratio
+        if self.proposal == "projected":
+            f = state.extra.get(self.FAILED_KEY)
+            i = state.extra.get(self.IRREVERSIBLE_KEY)
+            n = max(1, int(state.step) * int(state.q.shape[0]))
+            out["projection_failed"] = 0 if f is None else int(np.sum(f))
+            out["projection_irreversible"] = 0 if i is None else int(np.sum(i))
+            out["projection_failed_fraction"] = out["projection_failed"] / n
+        return out
+
+
+def _rows(a, idx):
+    """Rows ``idx`` of a per-member field of :class:`_Point` (arrays and lists; shared factors of
+    a linear model, and None, as they are)."""
+    if a is None:
+        return None
+    if isinstance(a, list):
+        return [a[i] for i in idx]
+    if isinstance(a, np.ndarray) and a.ndim >= 1:
+        return a[idx]
+    return a
 
 
 def pilot_dt(
