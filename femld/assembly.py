@@ -643,6 +643,10 @@ class TangentAssembler:
 
     def sparse(self, q: np.ndarray) -> list[sp.csc_matrix]:
         """One CSC tangent per member."""
-        data = (self.Qp @ self.element_tangents(q).T).T
+        return self.assemble_sparse(self.element_tangents(q))
+
+    def assemble_sparse(self, Ke: np.ndarray) -> list[sp.csc_matrix]:
+        """One CSC reduced matrix per member of element matrices ``Ke`` (B, n_el, k, k)."""
+        data = (self.Qp @ Ke.reshape(Ke.shape[0], -1).T).T
         r, c = np.divmod(self.pattern, self.n)
         return [sp.csc_matrix((d, (r, c)), shape=(self.n, self.n)) for d in data]

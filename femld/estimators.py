@@ -41,6 +41,7 @@ from .model import ModelError
 
 __all__ = [
     "AthermalExpansion",
+    "ShellDilation",
     "ZeroVariance",
     "fd_gradient",
     "zero_variance_valid",
@@ -115,8 +116,19 @@ class AthermalExpansion:
         K = model.K if model.linear else tangent_stiffness(model, self.q0)
         self.K = sp.csc_matrix(K)
         self.fast = np.asarray(model.fast_axial, dtype=np.int64)
-        self._lu = self._factorise(key)
         self._forces = ForceEvaluator(model)
+        #: the stiff filaments' dilation control (:class:`ShellDilation`), None where the model
+        #: has no anchored stretching shell
+        self.dilation = ShellDilation.build(self)
+        #: why ``K_t(q0)`` cannot be used (singular), or None; with a dilation control the
+        #: estimator then uses it alone (``y = 0``)
+        self.singular = None
+        try:
+            self._lu = self._factorise(key)
+        except ModelError as e:
+            if self.dilation is None:
+                raise
+            self._lu, self.singular = None, str(e)
 
     def _factorise(self, key: str):
         """Sparse LU of ``K_t(q0)``, refused (ModelError) when the tangent is singular."""
@@ -153,12 +165,164 @@ class AthermalExpansion:
         return self._forces.residual(q)
 
     def solve(self, g: np.ndarray) -> np.ndarray:
-        """``K_t(q0)^{-1} g`` for one reduced vector ``g`` (n_red,)."""
+        """``K_t(q0)^{-1} g`` for one reduced vector ``g`` (n_red,); zero where ``K_t(q0)`` is
+        singular (the dilation control is then the only one)."""
+        if self._lu is None:
+            return np.zeros_like(np.asarray(g, float))
         return self._lu.solve(np.asarray(g, float))
 
     def reduced(self, x: np.ndarray) -> np.ndarray:
         """``q = P^T (x - x0)`` for full displacements ``x`` (B, n_full); P is orthonormal."""
         return np.asarray((self.model.P.T @ (x - self.model.x0).T).T)
+
+
+class ShellDilation:
+    r"""Stein control variate along the dilation of stiff filaments held at both ends.
+
+    A stretching shell anchored at both ends (:class:`femld.stiff.StretchCoordinates`,
+    ``anchored``; e.g. a filament between two supports) changes only through the stored length
+    of its bending: in the fixed frame, exactly ``dc_j = c_j - c_ref_j = q_j^T H_j q_j / 2``
+    on its slow DOFs ``q_j`` (``n_j`` of them), with ``H_j`` the constant strain Hessian.  The
+    dilation field ``a_j = q_j / (2 dc_j)`` has ``grad c_j . a_j = 1`` and ``div a_j = (n_j - 2)
+    / (2 dc_j)``, so for any constant ``beta_j`` and exact samples of ``exp(-U_eff / kT)``
+
+    .. math:: E[\,\beta_j\,(r \cdot a_j + kT\, \nabla\cdot a_j)\,] = 0,
+              \qquad r \cdot a_j = -k_j c_j - \nabla U_\text{rest} \cdot a_j,
+
+    and its stiff part ``-k_j c_j`` cancels the thermal tension noise of an observable whose
+    change per unit ``c_j`` is ``k_j beta_j`` (``beta_j = grad O(q_0) . a_j(q_0) / k_j``, the
+    fast DOFs following): the axial force of a filament of ``EA L / kT = 1e9`` loses its
+    ``(kT EA / L)^{1/2}`` noise, and what is left is the bending energy's, ``(n_j / 2)^{1/2} kT
+    / dc_j``.  The weight ``gamma_j = 1 / (1 + (n_j / 2) (sigma_j / dc_j(q_0))^2)`` is the ratio
+    of the two variances (``sigma_j = (kT / k_j)^{1/2}``): about 1 on thin shells, small on a
+    taut filament whose stored length is a few widths.  The ``r . y`` control's own stiff part is
+    taken out along ``a_j`` in the same proportion, so the field is ``v = y + sum_j gamma_j
+    (beta_j - grad c_j . y) a_j`` and the control ``r . v + kT div v``, exactly zero-mean.
+
+    Available for elements with a quadratic strain (fixed frame) and anchored shells with
+    pairwise disjoint DOFs (:meth:`build` returns None otherwise).
+    """
+
+    def __init__(self, groups, supports, hessians, gamma, stiffness, kT, q0, fast, fast_response):
+        self.groups = groups
+        self._fast = fast
+        self.supports = supports
+        self.hessians = hessians  # H_j on the support (n_j, n_j)
+        self.gamma = gamma
+        self.stiffness = stiffness
+        self.kT = float(kT)
+        self.q0 = q0
+        self._X = fast_response  # callable: slow displacement (n_red,) -> fast response
+
+    @classmethod
+    def build(cls, expansion) -> ShellDilation | None:
+        from .assembly import TangentAssembler
+        from .stiff import stretch_coordinates
+
+        model = expansion.model
+        el = model.elements
+        if (
+            model.linear
+            or model.bath is None
+            or not el.stretch_coordinates
+            or not el.quadratic_strain
+        ):
+            return None
+        n = model.n_red
+        F = expansion.fast
+        S = np.setdiff1d(np.arange(n), F)
+        sc = stretch_coordinates(model, S, F)
+        if sc is None or not sc.anchored.any():
+            return None
+        ta = TangentAssembler(model)
+        He = el.axial_strain_hessian(sc.element_dofs(np.zeros((1, n))))
+        W = sc.weights.toarray()
+        groups, supports, hessians = [], [], []
+        used = np.zeros(n, bool)
+        for j in np.flatnonzero(sc.anchored):
+            H = ta.assemble_dense(He * W[j][None, :, None, None])[0]
+            supp = np.flatnonzero(np.abs(H).sum(axis=1) > 0)
+            if np.isin(supp, F).any() or used[supp].any():
+                continue  # a drag-free DOF in the strain, or DOFs shared with another shell
+            used[supp] = True
+            groups.append(j)
+            supports.append(supp)
+            hessians.append(H[np.ix_(supp, supp)])
+        if not groups:
+            return None
+        kT = float(model.bath.kT)
+        q0 = expansion.q0
+        sigma = sc.sigma(kT)
+        gamma = []
+        for j, supp, H in zip(groups, supports, hessians, strict=True):
+            dc0 = 0.5 * q0[supp] @ H @ q0[supp]
+            ratio = sigma[j] / dc0 if dc0 > 0 else np.inf
+            gamma.append(1.0 / (1.0 + 0.5 * len(supp) * ratio**2))
+        K = expansion.K.tocsc()
+        if len(F):
+            Kff = sparse_lu(K[F][:, F].tocsc())
+            Kfs = K[F][:, S]
+
+            def fast_response(v):
+                return -Kff.solve(np.asarray(Kfs @ v[S]).ravel())
+
+        else:
+
+            def fast_response(v):
+                return np.zeros(0)
+
+        return cls(
+            groups,
+            supports,
+            hessians,
+            np.array(gamma),
+            sc.stiffness[groups],
+            kT,
+            q0,
+            F,
+            fast_response,
+        )
+
+    def coefficients(self, grad: np.ndarray, y: np.ndarray) -> dict:
+        """``beta_j`` of an observable of gradient ``grad`` at ``q_0`` (n_red,) and ``H_j y_j``
+        of its ``r . y`` control, for :meth:`term`."""
+        beta, hy = [], []
+        for supp, H, k in zip(self.supports, self.hessians, self.stiffness, strict=True):
+            dc0 = 0.5 * self.q0[supp] @ H @ self.q0[supp]
+            a = np.zeros(len(self.q0))
+            if dc0 > 0:
+                a[supp] = self.q0[supp] / (2.0 * dc0)
+            beta.append(0.0 if dc0 <= 0 else self._directional(grad, a, k))
+            hy.append(H @ y[supp])
+        return {"beta": np.array(beta), "hy": hy}
+
+    def _directional(self, grad, a, k) -> float:
+        """``grad . a~ / k`` with ``a~`` the slow field ``a`` and its fast response."""
+        full = a.copy()
+        fast = self._X(a)
+        if fast.size:
+            full[self._fast] = fast
+        return float(grad @ full) / float(k)
+
+    def term(self, q: np.ndarray, r: np.ndarray, coef: dict) -> np.ndarray:
+        """The control ``sum_j gamma_j [(beta_j - s_j) r . a_j + kT (beta_j (n_j - 2) - s_j
+        (n_j - 1)) / (2 dc_j)]`` (B,), ``s_j = grad c_j . y``, at reduced states ``q``, residuals
+        ``r`` (B, n_red)."""
+        out = np.zeros(q.shape[0])
+        for supp, H, g, b, hy in zip(
+            self.supports, self.hessians, self.gamma, coef["beta"], coef["hy"], strict=True
+        ):
+            if g == 0.0:
+                continue
+            qs = q[:, supp]
+            dc = 0.5 * np.einsum("bi,ij,bj->b", qs, H, qs)
+            with np.errstate(all="ignore"):
+                ra = np.einsum("bi,bi->b", r[:, supp], qs) / (2.0 * dc)
+                s = qs @ hy
+                nj = len(supp)
+                t = (b - s) * ra + self.kT * (b * (nj - 2) - s * (nj - 1)) / (2.0 * dc)
+            out += g * np.where(dc > 0, t, 0.0)
+        return out
 
 
 def _dof_scales(model) -> np.ndarray:
@@ -270,13 +434,21 @@ class ZeroVariance:
         y = expansion.solve(g)
         y[expansion.fast] = 0.0
         self.y = y
+        #: the dilation control's coefficients for this observable (None without it)
+        self.shell = None if expansion.dilation is None else expansion.dilation.coefficients(g, y)
         #: value of the observable at the athermal equilibrium (where r = 0: O~ = O)
         self.at_equilibrium = float(np.asarray(fn(model.full(q0[None])), float)[0])
 
     def correction(self, x: np.ndarray) -> np.ndarray:
-        """Control variate ``r(q) . y`` (B,) for full displacements ``x`` (B, n_full)."""
+        """Control variate ``r(q) . y`` (B,) for full displacements ``x`` (B, n_full), plus the
+        dilation control of stiff anchored filaments (:class:`ShellDilation`)."""
         ex = self.expansion
-        return ex.residual(ex.reduced(np.atleast_2d(x))) @ self.y
+        q = ex.reduced(np.atleast_2d(x))
+        r = ex.residual(q)
+        out = r @ self.y
+        if self.shell is not None:
+            out = out + ex.dilation.term(q, r, self.shell)
+        return out
 
     def __call__(self, x: np.ndarray) -> np.ndarray:
         """``O~(x) = O(x) + r(q) . y``, shape (B,)."""

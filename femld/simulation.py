@@ -49,6 +49,7 @@ __all__ = [
     "Interrupted",
     "Terminated",
     "summarize",
+    "convergence_warnings",
     "time_scale_warnings",
 ]
 
@@ -147,13 +148,25 @@ def _sem_batches(x: np.ndarray, n_batches: int = 10) -> float | None:
 
 
 def summarize(times, samples, burn_in: float) -> dict[str, dict[str, Any]]:
-    """Mean and standard error of each observable over samples with ``t >= burn_in``."""
+    """Mean and standard error of each observable over samples with ``t >= burn_in``, and the
+    chains' convergence diagnostics (:mod:`femld.diagnostics`: ``rhat``, the rank-normalised
+    split R-hat over the members, and ``ess``, the bulk effective sample size; None where
+    undefined, e.g. a constant observable or fewer than 4 samples)."""
+    from .diagnostics import chain_diagnostics
+
     use = np.asarray(times) >= burn_in
     out = {}
     for key, s in samples.items():
         s = np.asarray(s)[use]
         if s.shape[0] == 0:
-            out[key] = {"mean": None, "sem": None, "n_samples": 0, "sem_method": None}
+            out[key] = {
+                "mean": None,
+                "sem": None,
+                "n_samples": 0,
+                "sem_method": None,
+                "rhat": None,
+                "ess": None,
+            }
             continue
         B = s.shape[1]
         member = s.mean(axis=0)
@@ -168,8 +181,36 @@ def summarize(times, samples, burn_in: float) -> dict[str, dict[str, Any]]:
             "sem": sem,
             "n_samples": int(s.shape[0]),
             "sem_method": method,
+            **chain_diagnostics(s),
         }
     return out
+
+
+def convergence_warnings(observables: dict[str, dict[str, Any]]) -> list[str]:
+    """One warning naming the observables whose chains have not mixed (R-hat above
+    :data:`femld.diagnostics.RHAT_MAX`) or whose effective sample size is below
+    :data:`femld.diagnostics.ESS_MIN`, or none."""
+    from .diagnostics import ESS_MIN, RHAT_MAX
+
+    bad = []
+    for key, o in observables.items():
+        r, e = o.get("rhat"), o.get("ess")
+        why = []
+        if r is not None and r > RHAT_MAX:
+            why.append(f"R-hat {r:.3g} > {RHAT_MAX:g}")
+        if e is not None and e < ESS_MIN:
+            why.append(f"ESS {e:.3g} < {ESS_MIN:g}")
+        if why:
+            bad.append(f"{key} ({', '.join(why)})")
+    if not bad:
+        return []
+    return [
+        "the chains have not mixed enough for these averages to be trusted: "
+        + "; ".join(bad)
+        + " (R-hat compares the members and the halves of each run; ESS counts the "
+        "independent samples); run longer (run.t_end), with more members, or from a start "
+        "nearer equilibrium"
+    ]
 
 
 def time_scale_warnings(model, run: RunSpec, tau_1: float | None, min_tau: float = 2.0):
@@ -519,6 +560,8 @@ class Simulation:
         }
         out.update(self.integrator.summary_items(r.state))
         warns = list(self.warnings)
+        if model.bath is not None:
+            warns += convergence_warnings(out["observables"])
         if r.state.accepted is not None and r.state.step > 0:
             acc = float(r.state.accepted.mean() / r.state.step)
             out["acceptance"] = acc

@@ -34,6 +34,9 @@ __all__ = ["athermal_equilibrium", "equilibrium_start", "initial_states", "DENSE
 
 #: largest model whose equilibrium covariance is factorised densely for the draw
 DENSE_MAX_DOFS = 6000
+#: the draws are projected onto the stretching shells where their mean second-order excess
+#: reaches this many thermal widths (root-sum-square over the shells)
+SHELL_START_RATIO = 5.0
 
 
 def athermal_equilibrium(model) -> np.ndarray:
@@ -109,7 +112,39 @@ def equilibrium_start(model, ensemble: int, rng: np.random.Generator, q0=None) -
 
         q[:, F] -= ds @ X.T  # linearised fast response, then exact equilibrium
         q = FastEquilibrium(model, F).solve(q)[0]
-    return q
+    return _onto_shells(model, q, q0, S, F, X, rng)
+
+
+def _onto_shells(model, q, q0, S, F, X, rng) -> np.ndarray:
+    r"""Put Laplace draws of a stiff model back onto its stretching shells.
+
+    A Gaussian draw moves along the tangent plane of the stiff manifold and leaves it by its
+    second order: the stored length of the drawn bending modes, which for ``EA L / kT`` of 1e7
+    to 1e9 is many thermal widths ``sigma_j = (kT / k_j)^{1/2}`` of the shells
+    (:mod:`femld.stiff`) -- a filament drawn that way starts under a tension of hundreds of
+    Euler loads.  Where the draws' mean excess ``kappa_j = <c_j(q) - c_j(q_0) - Gs_j (q -
+    q_0)>`` reaches ``(sum_j (kappa_j / sigma_j)^2)^{1/2} >=`` :data:`SHELL_START_RATIO`, each
+    member is projected (along
+    the static compliance directions) onto ``c_j = c_j(q_0) + sigma_j z_j``, ``z ~ N(0, 1)``:
+    the shells' Gaussian widths about the athermal equilibrium, the bending modes keeping their
+    shape.  Softer models keep the Laplace draw as it is."""
+    from .stiff import project_onto_shells, stretch_coordinates
+
+    if model.linear:
+        return q
+    sc = stretch_coordinates(model, S, F)
+    if sc is None:
+        return q
+    kT = float(model.bath.kT)
+    xe0 = sc.element_dofs(q0[None])
+    c0 = sc.values(xe0)[0]
+    G0 = sc.slow_gradients(xe0, None if X is None else X[None])[0]
+    kap = np.mean(sc.values(sc.element_dofs(q)) - c0 - (q[:, S] - q0[S]) @ G0.T, axis=0)
+    sigma = sc.sigma(kT)
+    if float(np.sqrt(np.sum((kap / sigma) ** 2))) < SHELL_START_RATIO:
+        return q
+    target = c0 + sigma * rng.standard_normal((len(q), sc.m))
+    return project_onto_shells(model, sc, q, target, q0)[0]
 
 
 def initial_states(model, run, q0=None) -> np.ndarray | None:

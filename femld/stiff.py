@@ -65,6 +65,12 @@ class StretchCoordinates:
         ``k_j = sum EA_e l0_e`` [force x length].
     element_mask : ndarray (n_el,) of bool
         Elements that belong to a coordinate.
+    anchored : ndarray (m,) of bool
+        Coordinates that no slow DOF changes at first order at the reference state (a segment
+        whose ends are held, e.g. a filament between two supports): they change through the
+        stored length of their bending alone, ``c_j - c_ref_j >= 0`` in the fixed frame.
+    c_ref : ndarray (m,)
+        The coordinates at the reference state (``q = 0``).
     slow, fast : ndarray of int
         Reduced indices of the slow and drag-free DOFs the gradients are condensed onto.
     """
@@ -76,6 +82,8 @@ class StretchCoordinates:
     element_mask: np.ndarray
     slow: np.ndarray
     fast: np.ndarray
+    anchored: np.ndarray | None = None
+    c_ref: np.ndarray | None = None
 
     def __post_init__(self) -> None:
         from .assembly import ForceEvaluator
@@ -230,7 +238,7 @@ def stretch_coordinates(model, slow: np.ndarray, fast: np.ndarray) -> StretchCoo
     remap[keep] = np.arange(keep.size)
     sel = np.flatnonzero(mask)
     W = sp.csr_matrix((l0[sel] / L[lab[sel]], (remap[lab[sel]], sel)), shape=(keep.size, el.n_el))
-    return StretchCoordinates(
+    out = StretchCoordinates(
         model=model,
         groups=[sc.groups[j] for j in keep],
         weights=W,
@@ -239,6 +247,10 @@ def stretch_coordinates(model, slow: np.ndarray, fast: np.ndarray) -> StretchCoo
         slow=slow,
         fast=fast,
     )
+    xr = out.element_dofs(np.zeros((1, model.n_red)))
+    out.anchored = np.abs(out.gradients(xr)[0][:, slow]).max(axis=1) <= 1e-9 / L[keep]
+    out.c_ref = out.values(xr)[0]
+    return out
 
 
 def _has_free_dofs(model, lab: np.ndarray, n: int) -> np.ndarray:
@@ -247,3 +259,105 @@ def _has_free_dofs(model, lab: np.ndarray, n: int) -> np.ndarray:
     G = model.element_gather.tocsr()
     per_el = np.asarray(abs(G).sum(axis=1)).ravel().reshape(-1, k).sum(axis=1) > 0
     return np.bincount(lab, weights=per_el.astype(float), minlength=n) > 0
+
+
+def bending_tangents(model, sc: StretchCoordinates, q: np.ndarray) -> list[sp.csc_matrix]:
+    """Reduced tangents (sparse, one per member of ``q``) without the stretching energy of the
+    shells' elements (``EA l0 (grad eps grad eps^T + eps d2eps)`` removed): the metric in which
+    :func:`project_onto_shells` finds the nearest point on the shells."""
+    from .assembly import TangentAssembler
+
+    ta = TangentAssembler(model)
+    xe = sc.element_dofs(q)
+    k = xe.shape[2]
+    el = model.elements
+    Ke = ta.element_tangents(q).reshape(xe.shape[:2] + (k, k))
+    g = el.axial_strain_gradient(xe)
+    EAl0 = (el.EA * el.length)[None, :, None, None]
+    stretch = el.axial_geometric_stiffness(xe) + EAl0 * (g[..., :, None] * g[..., None, :])
+    return ta.assemble_sparse(Ke - stretch * sc.element_mask[None, :, None, None])
+
+
+def project_onto_shells(
+    model,
+    sc: StretchCoordinates,
+    q: np.ndarray,
+    target: np.ndarray,
+    q0: np.ndarray,
+    max_iter: int = 60,
+    tol: float = 0.1,
+) -> tuple[np.ndarray, np.ndarray]:
+    r"""States on the shells ``c(q') = target`` (B, m) near the states ``q`` (B, n_red).
+
+    Gauss-Newton on the nearest point in the metric ``H`` of the tangent at ``q0`` without the
+    shells' stretching (:func:`bending_tangents`, the cheapest change of the elastic energy):
+    each iterate moves the slow DOFs along ``W = H^-1 Gs(q')^T`` with the gradients of the
+    current iterate, so a shell far below a draw (a stored length many times its width) is
+    reached by shrinking every mode, not only those the start's gradient points along; a member
+    whose step does not reduce its misfit has the step halved.  The drag-free DOFs are
+    re-equilibrated at every iterate, all members at once.  Returns the states and whether each
+    member reached the shells to ``tol`` of their thermal widths; a member that did not ends at
+    its best iterate, which a sampler's burn-in relaxes.  Used by
+    :func:`femld.start.equilibrium_start`; the sampler's own projection, which needs an explicit
+    inverse, is :meth:`femld.integrators.metropolis.Metropolis._project`."""
+    from .assembly import FastEquilibrium
+    from .errors import ConvergenceError
+    from .linalg import sparse_lu
+
+    S, F = sc.slow, sc.fast
+    w = sc.sigma(float(model.bath.kT))
+    q = np.array(q, float, ndmin=2)
+    B = len(q)
+    K = bending_tangents(model, sc, np.asarray(q0, float)[None])[0].tocsr()[S][:, S].tocsc()
+    try:  # a small shift keeps free rigid motions (periodic cells) and mechanisms solvable
+        lu = sparse_lu((K + 1e-6 * float(np.abs(K.diagonal()).max()) * sp.eye(len(S))).tocsc())
+    except RuntimeError:
+        return q, np.zeros(B, bool)
+    fast_eq = FastEquilibrium(model, F) if len(F) else None
+
+    def misfit(qt):
+        good = np.all(np.isfinite(qt), axis=1)
+        if fast_eq is not None:
+            try:
+                qt = fast_eq.solve(qt)[0]
+            except ConvergenceError:
+                return qt, np.full((len(qt), sc.m), np.inf)
+        R = sc.values(sc.element_dofs(qt)) - target
+        return qt, np.where((good & np.all(np.isfinite(R), axis=1))[:, None], R, np.inf)
+
+    qt, R = misfit(q.copy())
+    out = np.where(np.isfinite(R).all(axis=1)[:, None], qt, q)
+    conv = np.zeros(B, bool)
+    for _ in range(max_iter):
+        norm = np.linalg.norm(R / w, axis=1)
+        conv = np.all(np.abs(R) <= tol * w, axis=1)
+        todo = np.flatnonzero(np.isfinite(norm) & ~conv)
+        if todo.size == 0:
+            break
+        Gs = sc.slow_gradients(sc.element_dofs(qt[todo]), None)  # (b, m, n_s)
+        step = np.zeros((B, len(S)))
+        for i, b in enumerate(todo):
+            Ws = lu.solve(np.ascontiguousarray(Gs[i].T))  # (n_s, m)
+            try:
+                step[b] = Ws @ np.linalg.solve(Gs[i] @ Ws, R[b])
+            except np.linalg.LinAlgError:
+                norm[b] = np.inf
+        alpha = np.ones(B)
+        moved = np.zeros(B, bool)
+        for _ in range(20):
+            trial = np.flatnonzero(np.isfinite(norm) & ~conv & ~moved & (alpha > 2.0**-20))
+            if trial.size == 0:
+                break
+            qn = qt.copy()
+            qn[np.ix_(trial, S)] -= alpha[trial, None] * step[trial]
+            qn, Rn = misfit(qn)
+            better = np.linalg.norm(Rn / w, axis=1) < norm
+            take = trial[better[trial]]
+            qt[take], R[take] = qn[take], Rn[take]
+            moved[take] = True
+            alpha[trial[~better[trial]]] *= 0.5
+        stuck = np.isfinite(norm) & ~conv & ~moved
+        if stuck.all() or not moved.any():
+            break
+    out = np.where(np.isfinite(R).all(axis=1)[:, None], qt, q)
+    return out, np.all(np.abs(R) <= tol * w, axis=1)

@@ -196,10 +196,16 @@ class ElementBatch(ABC):
         element DOFs, shape (..., n_el, 2 node_dofs) [1 / length for translations]."""
         raise NotImplementedError(f"element {self.name!r} gives no axial strain gradient")
 
+    def axial_strain_hessian(self, xe: np.ndarray) -> np.ndarray:
+        r""":math:`\partial^2\varepsilon_e / \partial x_e^2` of :meth:`axial_strain`, shape
+        (..., n_el, 2 nd, 2 nd) [1 / length^2 for translations]."""
+        raise NotImplementedError(f"element {self.name!r} gives no axial strain Hessian")
+
     def axial_geometric_stiffness(self, xe: np.ndarray) -> np.ndarray:
         r"""The part :math:`EA\,l_0\,\varepsilon\,\partial^2\varepsilon/\partial x^2` of
         :meth:`tangent_stiffness` (the axial force times the curvature of the strain), shape
         (..., n_el, 2 nd, 2 nd).  The tangent without it, :math:`K_b + EA\,l_0\,\nabla\varepsilon
         \nabla\varepsilon^T`, is the Gauss-Newton tangent of the stretching energy: it does not
         change with the thermal tension fluctuations of a stiff filament."""
-        raise NotImplementedError(f"element {self.name!r} gives no axial geometric stiffness")
+        c = (self.EA * self.length) * self.axial_strain(xe)
+        return c[..., None, None] * self.axial_strain_hessian(xe)

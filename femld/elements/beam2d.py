@@ -350,39 +350,48 @@ class Beam2D(ElementBatch):
             [one / self.length, bow * (4 * p1 - p2) / 30.0, bow * (4 * p2 - p1) / 30.0], axis=-1
         )
 
-    def _cr_tangent(self, xe: np.ndarray, geometric_only: bool = False) -> np.ndarray:
-        """The co-rotational tangent; with ``geometric_only`` only its part ``EA l0 eps
-        d2eps/dx2`` (the terms proportional to the axial force ``N = EA eps``)."""
+    def _cr_tangent(self, xe: np.ndarray) -> np.ndarray:
         k = self._cr_state(xe)
-        l, e, n, p1, p2 = k["l"], k["e"], k["n"], k["p1"], k["p2"]
+        l, e, n = k["l"], k["e"], k["n"]
         l0, EA, EI = self.length, self.EA, self.EI
         J = self._cr_jacobian(k)
         bow = self._bow
+        a = self._cr_strain_coefficients(k)
         EAl0 = EA * l0
+        HU = EAl0[:, None, None] * (a[..., :, None] * a[..., None, :])
         Hq = np.array([[4.0, -1.0], [-1.0, 4.0]]) / 30.0
-        Nq = (EAl0 * k["eps"] * bow)[..., None, None] * Hq  # N l0 d2(bow strain)/dphi2
-        if geometric_only:
-            HU = np.zeros(l.shape + (3, 3))
-            HU[..., 1:, 1:] = Nq
-            # the axial force's share of the end moments M1 + M2: N l0 bow (p1 + p2) / 10
-            Msum = EAl0 * k["eps"] * bow * (p1 + p2) / 10.0
-        else:
-            a = self._cr_strain_coefficients(k)
-            HU = EAl0[:, None, None] * (a[..., :, None] * a[..., None, :])
-            Hb = np.array([[4.0, 2.0], [2.0, 4.0]])
-            HU[..., 1:, 1:] += Nq + (EI / l0)[:, None, None] * Hb
-            Msum = k["M1"] + k["M2"]
+        Hb = np.array([[4.0, 2.0], [2.0, 4.0]])
+        HU[..., 1:, 1:] += (EAl0 * k["eps"] * bow)[..., None, None] * Hq + (EI / l0)[
+            :, None, None
+        ] * Hb
         K = np.swapaxes(J, -1, -2) @ (HU @ J)
         # sum_k dU/dg_k d2g_k/dx2: d2l/dc2 = n n^T / l, d2phi_i/dc2 = (n e^T + e n^T) / l^2
+        self._cr_add_chord(K, k["N"] / l, (k["M1"] + k["M2"]) / l**2, e, n)
+        return K
+
+    @staticmethod
+    def _cr_add_chord(K, cn, cm, e, n) -> None:
+        """Add ``cn n n^T + cm (n e^T + e n^T)`` on the chord ``c = c0 + d2 - d1`` (in place)."""
         ne = n[..., :, None] * e[..., None, :]
-        G = (k["N"] / l)[..., None, None] * (n[..., :, None] * n[..., None, :]) + (Msum / l**2)[
-            ..., None, None
-        ] * (ne + np.swapaxes(ne, -1, -2))
+        G = cn[..., None, None] * (n[..., :, None] * n[..., None, :]) + cm[..., None, None] * (
+            ne + np.swapaxes(ne, -1, -2)
+        )
         t1, t2 = np.array([0, 1]), np.array([3, 4])
         K[..., t1[:, None], t1[None, :]] += G
         K[..., t2[:, None], t2[None, :]] += G
         K[..., t1[:, None], t2[None, :]] -= G
         K[..., t2[:, None], t1[None, :]] -= G
+
+    def _cr_strain_hessian(self, xe: np.ndarray) -> np.ndarray:
+        r"""``d2 eps / dx2``: ``J^T (d2 eps / dg2) J + sum_k (d eps / dg_k) d2 g_k / dx2``."""
+        k = self._cr_state(xe)
+        l, e, n, p1, p2 = k["l"], k["e"], k["n"], k["p1"], k["p2"]
+        J = self._cr_jacobian(k)
+        Hg = np.zeros(l.shape + (3, 3))
+        Hg[..., 1:, 1:] = self._bow[:, None, None] * np.array([[4.0, -1.0], [-1.0, 4.0]]) / 30.0
+        K = np.swapaxes(J, -1, -2) @ (Hg @ J)
+        # d eps/dl = 1/l0; d eps/dphi_1 + d eps/dphi_2 = bow (p1 + p2) / 10 (d2 phi_1 = d2 phi_2)
+        self._cr_add_chord(K, 1.0 / (self.length * l), self._bow * (p1 + p2) / (10.0 * l**2), e, n)
         return K
 
     # -- finite deflection -------------------------------------------------------------------------
@@ -427,14 +436,13 @@ class Beam2D(ElementBatch):
         gl[..., _TR] = np.einsum("eij,...ej->...ei", self._h["geom"], d) / self.length[:, None]
         return np.einsum("eji,...ej->...ei", self.T, gl)
 
-    def axial_geometric_stiffness(self, xe: np.ndarray) -> np.ndarray:
+    def axial_strain_hessian(self, xe: np.ndarray) -> np.ndarray:
         self._require_stretch()
         if self.frame == "corotational":
-            return self._cr_tangent(xe, geometric_only=True)
-        N = self.EA * self.axial_strain(xe)  # EA l0 eps * d2eps = N G (transverse block)
-        Kl = np.zeros(xe.shape + (6,))
-        Kl[..., _TR[:, None], _TR[None, :]] = N[..., None, None] * self._h["geom"]
-        return self._to_global(Kl)
+            return self._cr_strain_hessian(xe)
+        # the fixed frame's strain is quadratic: a constant Hessian, G / h on the deflections
+        H = self._to_global(self._embed(K4=self._h["geom"] / self.length[:, None, None]))
+        return np.broadcast_to(H, xe.shape + (xe.shape[-1],)).copy()
 
     def energy(self, xe: np.ndarray) -> np.ndarray:
         if self.frame == "corotational":

@@ -406,12 +406,17 @@ class Beam3D(ElementBatch):
         Ub = (self.EI / l0) * (2 * _dot(f1, f1) + 2 * _dot(f1, f2) + 2 * _dot(f2, f2))
         return 0.5 * self.EA * l0 * k["eps"] ** 2 + Ub
 
-    def _cr_force(self, xe, bending: bool = True):
-        """Gradient of the energy; without ``bending`` that of the stretching energy alone."""
+    def _cr_force(self, xe, bending: bool = True, N=None):
+        """Gradient of the energy; without ``bending`` that of the stretching energy alone.
+
+        ``N`` (broadcast to (..., n_el)) replaces the axial force ``EA eps``: the stretching
+        part is ``N l0 grad eps``, so ``N = 1 / l0`` without bending gives ``grad eps`` itself
+        (complex-analytic in ``xe``, like the rest)."""
         k = self._cr_state(xe)
         l0 = self.length
         f1, f2, e, l = k["phi1"], k["phi2"], k["e"], k["l"]
-        Nl0 = (self.EA * l0 * k["eps"] * self._bow)[..., None] / 30.0
+        Nax = self.EA * k["eps"] if N is None else N
+        Nl0 = (Nax * l0 * self._bow)[..., None] / 30.0
         EIl = (self.EI / l0)[:, None] * (1.0 if bending else 0.0)
         G = {
             1: Nl0 * (4 * f1 - f2) + EIl * (4 * f1 + 2 * f2),  # dU/dphi_1
@@ -429,7 +434,9 @@ class Beam3D(ElementBatch):
             ge = ge + _cross(d, gp) + ga * d
             gd[i] = _cross(gp, e) + ga * e
         # de/dc = (I - e e^T) / l
-        gc = (self.EA * k["eps"])[..., None] * e + (ge - _dot(ge, e)[..., None] * e) / l[..., None]
+        gc = (Nax * np.ones_like(l))[..., None] * e + (ge - _dot(ge, e)[..., None] * e) / l[
+            ..., None
+        ]
         out = [-gc]
         for i in (1, 2):
             # dd = (J_l dr) x d with the left Jacobian J_l = I + b [r]x + c [r]x^2, so
@@ -459,7 +466,7 @@ class Beam3D(ElementBatch):
         )
         return xc, trans, rot
 
-    def _cr_tangent(self, xe, columns=None, bending: bool = True):
+    def _cr_tangent(self, xe, columns=None, bending: bool = True, N=None):
         """Complex-step derivative of the analytic gradient: exact to rounding (no subtractive
         cancellation).  The translations enter only through the chord ``c = c0 + u_2 - u_1``,
         so three steps along ``u_2`` give all six translation columns (``dK/du_1 = -dK/du_2``);
@@ -467,7 +474,7 @@ class Beam3D(ElementBatch):
         work to those columns and their transposed rows; other entries are then zero."""
         cols = np.arange(12) if columns is None else np.asarray(columns, dtype=np.int64)
         xc, trans, rot = self._cr_steps(xe, cols)
-        dF = np.moveaxis(self._cr_force(xc, bending).imag / _CSTEP, 0, -1)  # (..., 12, steps)
+        dF = np.moveaxis(self._cr_force(xc, bending, N).imag / _CSTEP, 0, -1)  # (..., 12, steps)
         K = np.zeros(xe.shape + (12,))
         if trans:
             K[..., 6:9] = dF[..., :3]
@@ -509,31 +516,22 @@ class Beam3D(ElementBatch):
             )
 
     def axial_strain_gradient(self, xe: np.ndarray) -> np.ndarray:
-        """Fixed frame: ``L^T (a + M q)`` in closed form; co-rotational: the complex-step
-        derivative of the analytic strain (exact to rounding, 9 complex strain evaluations)."""
+        """Fixed frame: ``L^T (a + M q)``; co-rotational: the stretching force with the axial
+        force ``1 / l0`` (no bending), analytic."""
         self._require_stretch()
         if self.frame == "corotational":
-            xc, _, rot = self._cr_steps(xe, np.arange(12))
-            d = np.moveaxis(self._cr_state(xc)["eps"].imag / _CSTEP, 0, -1)  # (..., n_el, 9)
-            g = np.zeros(xe.shape)
-            g[..., 6:9] = d[..., :3]
-            g[..., 0:3] = -d[..., :3]
-            g[..., rot] = d[..., 3:]
-            return g
+            return self._cr_force(xe, bending=False, N=1.0 / self.length)
         _, J = self._strain(self._q(xe), self._Mavg)
         return self._vec(J[..., 0, :])
 
-    def axial_geometric_stiffness(self, xe: np.ndarray) -> np.ndarray:
-        """Fixed frame: ``L^T (EA l0 eps M) L``; co-rotational: the complex-step tangent of the
-        stretching force minus its Gauss-Newton part ``EA l0 grad eps grad eps^T``."""
+    def axial_strain_hessian(self, xe: np.ndarray) -> np.ndarray:
+        """Fixed frame: ``L^T M L`` (constant); co-rotational: the complex-step derivative of
+        the analytic gradient (exact to rounding)."""
         self._require_stretch()
         if self.frame == "corotational":
-            g = self.axial_strain_gradient(xe)
-            EAl0 = (self.EA * self.length)[:, None, None]
-            return self._cr_tangent(xe, bending=False) - EAl0 * (g[..., :, None] * g[..., None, :])
-        eps, _ = self._strain(self._q(xe), self._Mavg)
-        c = (self.EA * self.length)[:, None, None] * eps[..., 0][..., None, None]
-        return self._mat(c * self._Mavg[:, 0])
+            return self._cr_tangent(xe, bending=False, N=1.0 / self.length)
+        H = self._mat(self._Mavg[:, 0])
+        return np.broadcast_to(H, xe.shape + (xe.shape[-1],)).copy()
 
     # -- finite deflection -------------------------------------------------------------------------
     def axial_strain(self, xe: np.ndarray) -> np.ndarray:

@@ -83,6 +83,8 @@ PROJECTION_TOL = 1e-9
 PROJECTION_MAX_ITER = 20
 #: the reverse projection must return to the start within this fraction of the move
 REVERSE_TOL = 1e-6
+#: a shell anchored at both ends is projected while its stored length exceeds this many widths
+SHELL_REACH_MIN = 5.0
 #: smallest eigenvalue of the diagonally scaled ``Gs W`` for which a state is projected (below,
 #: e.g. at the straight reference state, where the shells' gradients vanish, the proposal from
 #: that state is the linear one)
@@ -318,6 +320,7 @@ class Metropolis(Integrator):
         self._stretch = sc
         self._sigma = sc.sigma(self.kT)
         self._Kgeo_mask = sc.element_mask.astype(float)[None, :, None, None]
+
         self.shell_ratio = self._shell_pilot()
         if proposal == "auto" and self.shell_ratio < SHELL_RATIO_MIN:
             self._stretch = None
@@ -337,7 +340,7 @@ class Metropolis(Integrator):
         nd = SHELL_PILOT_DRAWS
         q0 = np.repeat(np.asarray(self.model.initial_q(), float)[None], nd, axis=0)
         with np.errstate(all="ignore"):
-            p = self._point(q0)
+            p = self._point(q0, project=True)
             rng = np.random.Generator(np.random.PCG64(np.random.SeedSequence(SHELL_PILOT_SEED)))
             xi = np.sqrt(self.dt) * self._noise(p, rng.standard_normal((nd, self.n_random)))
             ds, da = self._solve(p, xi)
@@ -389,18 +392,20 @@ class Metropolis(Integrator):
             r = self._fe.residual(q)
         return q, r, good
 
-    def _schur(self, q: np.ndarray):
+    def _schur(self, q: np.ndarray, projected: np.ndarray | None = None):
         """Dense ``H`` (B, n_s, n_s) and the fast response ``-K_ff^-1 K_fs`` at ``q``.
 
-        With the projected proposal ``H`` is the Schur complement of the tangent without the
-        axial geometric stiffness of the shells' elements (their Gauss-Newton tangent, which
-        does not follow the thermal tension: see the module docstring); the fast response is
-        always that of the full tangent (the exact derivative of the fast equilibrium)."""
+        For the members ``projected`` (the projected proposal) ``H`` is the Schur complement of
+        the tangent without the axial geometric stiffness of the shells' elements (their
+        Gauss-Newton tangent, which does not follow the thermal tension: see the module
+        docstring); the fast response is always that of the full tangent (the exact derivative
+        of the fast equilibrium)."""
         S, F = self.slow, self.fast
         Kt = self._ta.dense(q)
-        if self._stretch is not None:
+        if projected is not None and projected.any():
             xe = self._fe.element_dofs(q)
-            Kg = self.model.elements.axial_geometric_stiffness(xe) * self._Kgeo_mask
+            mask = self._Kgeo_mask * projected[:, None, None, None]
+            Kg = self.model.elements.axial_geometric_stiffness(xe) * mask
             Kop = Kt - self._ta.assemble_dense(Kg)
         else:
             Kop = Kt
@@ -446,7 +451,7 @@ class Metropolis(Integrator):
             [sla.lu_solve(f, r, check_finite=False) for f, r in zip(fac, rhs, strict=True)]
         )
 
-    def _point(self, q: np.ndarray, equilibrate: bool = True) -> _Point:
+    def _point(self, q: np.ndarray, equilibrate: bool = True, project=None) -> _Point:
         """Equilibrate (unless told the fast DOFs are there already), then evaluate energy,
         gradient and the proposal operators at ``q``."""
         from ..assembly import total_energy
@@ -469,22 +474,35 @@ class Metropolis(Integrator):
             return _Point(
                 q, E, g, rep(logdetA), rep(logdetN), rep(ok) & good, fac, A, rep(LN), None
             )
-        H = self._schur(q) if self.dense else q
+        projected = None
+        if self._stretch is not None:
+            sc = self._stretch
+            xe = sc.element_dofs(q)
+            c = sc.values(xe)
+            # a shell anchored at both ends (its coordinate changes through the stored length
+            # alone) is projected only while that stored length is many widths: a taut filament
+            # stores too little length for the projection to reach every shell it is asked for,
+            # and the linearised step with the full tangent is the right proposal there
+            stored = c - sc.c_ref
+            projected = np.all(~sc.anchored | (stored > SHELL_REACH_MIN * self._sigma), axis=1)
+            if project is not None:  # the shell pilot asks for the Gauss-Newton operator
+                projected = np.full(len(q), bool(project))
+        H = self._schur(q, projected) if self.dense else q
         A, fac, logdetA, ok, LN, logdetN, da = self._operators(H)
         p = _Point(q, E, g, logdetA, logdetN, ok & good, fac, A, LN, da)
         if self._stretch is not None:
-            self._shell_fields(p)
+            p.c = c
+            self._shell_fields(p, xe, projected)
         return p
 
-    def _shell_fields(self, p: _Point) -> None:
-        """The stretching coordinates at ``p``, their total gradients ``Gs`` on the slow DOFs,
-        the projection directions ``W = A^-1 Gs^T`` and ``Gs W`` (symmetric positive definite
-        where the gradients are independent; where they are not, ``p.proj`` is False and the
-        proposal from ``p`` is the linear one)."""
+    def _shell_fields(self, p: _Point, xe: np.ndarray, projected: np.ndarray) -> None:
+        """The total gradients ``Gs`` of the stretching coordinates on the slow DOFs, the
+        projection directions ``W = A^-1 Gs^T`` and ``Gs W`` (symmetric positive definite
+        where the gradients are independent).  ``p.proj`` says which members project: those
+        ``projected`` whose ``Gs W`` is well conditioned; from the others the proposal is the
+        linear one."""
         sc = self._stretch
-        xe = sc.element_dofs(p.q)
         X = None if p.da is None else -np.swapaxes(p.da, 1, 2)
-        p.c = sc.values(xe)
         p.Gs = sc.slow_gradients(xe, X)
         W = self._solve_many(p.fac, np.swapaxes(p.Gs, 1, 2))
         GW = p.Gs @ W
@@ -496,7 +514,7 @@ class Metropolis(Integrator):
             lam_min = np.full(len(GW), -np.inf)
             if finite.any():
                 lam_min[finite] = np.linalg.eigvalsh(Gn[finite])[:, 0]
-        proj = finite & (lam_min > PROJECTION_MIN_EIG)
+        proj = projected & finite & (lam_min > PROJECTION_MIN_EIG)
         # where the projection is undefined the proposal is the linear one: W = 0, Gs W = I
         eye = np.eye(GW.shape[1])
         p.W = np.where(proj[:, None, None], W, 0.0)
