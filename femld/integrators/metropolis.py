@@ -254,6 +254,13 @@ class Metropolis(Integrator):
         #: ``(sum_j rho_j^2)^(1/2)`` of the shell pilot (:meth:`_setup_projection`), or None
         self.shell_ratio = None
         self._stretch = None
+        if proposal == "projected" and not self.nonlinear:
+            raise ModelError(
+                "integrator.proposal = projected puts the proposal back onto the stretching "
+                "shells of an extensible model, but this model is linear (no material.EA): its "
+                "linear proposal is exact and accepts every move already; use proposal: auto or "
+                "linear"
+            )
         if self.nonlinear and proposal != "linear":
             self._setup_projection(proposal)
 

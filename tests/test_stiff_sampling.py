@@ -1,0 +1,422 @@
+"""Stiff filaments sampled exactly: the projected ``metropolis`` proposal (:mod:`femld.stiff`).
+
+The stiff filament of the stiff-sampling issue: 2D or 3D, 10 elements, EI/(kT L) = 100,
+EA L/kT = 1e7 to 1e9, fast axial motion, consistent noise, hinged at the start, the end
+shortened by eps L.  The exact reference is the discrete mode-sum theory
+(:func:`femld.theory.buckling.discrete_axial_force`).  Statistical tolerances are three standard
+errors of the ensemble mean, with the standard error bounded (asserted) so that a wide error bar
+cannot pass.
+"""
+
+from __future__ import annotations
+
+import tempfile
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+import femld
+from femld.api import build_simulation
+from femld.elements.beam2d import Beam2D
+from femld.elements.beam3d import Beam3D
+from femld.integrators.base import State
+from femld.integrators.metropolis import Metropolis
+from femld.model import ModelError
+from femld.recording.checkpoint import CheckpointReporter, resume
+from femld.reporters.base import Reporter
+from femld.stiff import stretch_coordinates
+from femld.theory.buckling import discrete_axial_force, hinged_beam_matrices
+
+EI, L, KT, XI, N_EL = 100.0, 1.0, 1.0, 1.0, 10
+TAU1 = XI * L**4 / (np.pi**4 * EI)
+F_C = np.pi**2 * EI / L**2
+
+
+def stiff_scene(EA, eps, dim=2, dt=0.1, t=10.0, ensemble=16, seed=1, frame="fixed", **opts):
+    """The issue's stiff filament; ``dt`` and ``t`` in tau_1, burn-in a fifth of the run."""
+    zero, end = [0.0] * dim, [L] + [0.0] * (dim - 1)
+    return femld.Scene.model_validate(
+        {
+            "model": {
+                "dimension": dim,
+                "element": "beam2d" if dim == 2 else "beam3d",
+                "bath": {"kT": KT, "xi": XI, "noise": "consistent"},
+                "filaments": [
+                    {
+                        "id": "f1",
+                        "points": [zero, end],
+                        "n_elements": N_EL,
+                        "material": {"EI": EI, "EA": EA},
+                    }
+                ],
+                "supports": [
+                    {"type": "hinge", "filament": "f1", "at": "start"},
+                    {
+                        "type": "prescribed",
+                        "filament": "f1",
+                        "at": "end",
+                        "displacement": [-eps * L] + [0.0] * (dim - 1),
+                    },
+                ],
+                "element_options": {"frame": frame},
+            },
+            "integrator": {"type": "metropolis", "dt": dt * TAU1, **opts},
+            "run": {
+                "t_end": t * TAU1,
+                "burn_in": 0.2 * t * TAU1,
+                "sample_every": 2,
+                "ensemble": ensemble,
+                "seed": seed,
+            },
+            "observe": [
+                "axial_force",
+                {"name": "axial_force", "estimator": "zero-variance"},
+                "energy",
+            ],
+        }
+    )
+
+
+def theory(EA, eps, dim):
+    Kb, G = hinged_beam_matrices(N_EL, L, EI)
+    return discrete_axial_force(eps, Kb, G, EA, L, KT, dim=dim)
+
+
+def eps_c0(EA):
+    return np.pi**2 * EI / (EA * L**2)
+
+
+# -- the elements' stretching coordinates ---------------------------------------------------------
+@pytest.mark.parametrize(("cls", "dim"), [(Beam2D, 2), (Beam3D, 3)])
+@pytest.mark.parametrize("frame", ["fixed", "corotational"])
+@pytest.mark.parametrize("central", [False, True])
+def test_strain_gradient_hessian_and_geometric_stiffness_match_finite_differences(
+    cls, dim, frame, central
+):
+    rng = np.random.default_rng(7)
+    n = 4
+    X1 = rng.normal(size=(n, dim))
+    X2 = X1 + 0.5 * rng.normal(size=(n, dim))
+    el = cls(X1, X2, EI=rng.uniform(1, 3, n), EA=rng.uniform(100, 300, n), options={"frame": frame})
+    if central:  # spring crosslinks: the chord's strain alone
+        el.set_central(np.array([True, False, True, False]))
+    k = 2 * el.node_dofs
+    xe = 0.05 * rng.normal(size=(2, n, k))
+    g, H = el.axial_strain_gradient(xe), el.axial_strain_hessian(xe)
+    h = 1e-6
+    g_fd, H_fd = np.zeros_like(g), np.zeros_like(H)
+    for j in range(k):
+        e = np.zeros(k)
+        e[j] = h
+        g_fd[..., j] = (el.axial_strain(xe + e) - el.axial_strain(xe - e)) / (2 * h)
+        H_fd[..., :, j] = (el.axial_strain_gradient(xe + e) - el.axial_strain_gradient(xe - e)) / (
+            2 * h
+        )
+    assert np.abs(g - g_fd).max() < 1e-8 * np.abs(g).max()
+    assert np.abs(H - H_fd).max() < 1e-7 * np.abs(H).max()
+    # the axial force times the strain's curvature is the tangent's geometric part: what is
+    # left of the tangent is the force's derivative at a frozen axial force
+    Kg = el.axial_geometric_stiffness(xe)
+    EAl0 = (el.EA * el.length)[:, None, None]
+    assert np.allclose(Kg, EAl0 * el.axial_strain(xe)[..., None, None] * H, rtol=0, atol=1e-12)
+    Kt = el.tangent_stiffness(xe)
+    gn = Kt - Kg - EAl0 * (g[..., :, None] * g[..., None, :])  # the bending energy's Hessian
+    assert np.allclose(gn, np.swapaxes(gn, -1, -2), atol=1e-9 * np.abs(Kt).max())
+
+
+def test_a_hinged_filament_is_one_anchored_shell():
+    model = stiff_scene(1e9, 1e-3).compile()
+    integ = Metropolis(model, 0.01 * TAU1)
+    sc = stretch_coordinates(model, integ.slow, integ.fast)
+    assert sc.m == 1 and sc.anchored.all() and len(sc.groups[0]) == N_EL
+    assert sc.stiffness[0] == pytest.approx(1e9 * L)
+    assert sc.c_ref[0] == pytest.approx(-1e-3, rel=1e-9)  # the straight state, shortened
+    assert integ.proposal == "projected" and integ.shell_ratio > 1
+
+
+def test_the_paper_network_groups_segments_and_drops_released_ones():
+    """Elements joined by drag-free axial DOFs form one shell; a pair of elements whose shared
+    node has its axial DOF drag-free (two filaments ending there along one line) has its tension
+    released by the fast equilibrium and carries no shell."""
+    from femld.networks.paper import paper_network
+
+    model = femld.Model.from_spec(paper_network(seed=3, material="ATP-1.2um"))
+    integ = Metropolis(model, 2e-5)
+    sc = stretch_coordinates(model, integ.slow, integ.fast)
+    assert integ.proposal == "projected"
+    assert sc.m == 77 and sc.element_mask.sum() == model.n_elements - 2
+    assert not sc.anchored.any()  # every segment ends at a crosslink or the plate's nodes
+    # a shell's gradient at the reference has no unbalanced drag-free component
+    G0 = np.abs(sc.gradients(sc.element_dofs(np.zeros((1, model.n_red))))[0])
+    L_j = np.array([model.elements.length[g].sum() for g in sc.groups])
+    assert (G0[:, integ.fast].max(axis=1) < 0.25 / L_j).all()
+
+
+# -- the kernel -----------------------------------------------------------------------------------
+def _states(scene, steps=20):
+    model = scene.compile()
+    sim = build_simulation(scene, model)
+    st = sim.integrator.advance(sim.initial_state(), steps)
+    return model, sim.integrator, st
+
+
+def test_projection_inverse_and_jacobian_are_exact():
+    """The density of the projected proposal is the Gaussian of the linearised step at its
+    explicit inverse ``d(q')`` times ``det(Gs(q') W) / det(Gs W)``: the inverse returns the drawn
+    step, and the determinant equals that of the finite-difference Jacobian of ``q' -> d``."""
+    model, integ, st = _states(stiff_scene(1e8, 1e-3, ensemble=2, dt=0.05))
+    cur = integ._point(st.q, equilibrate=False)
+    assert cur.proj.all()
+    rng = np.random.default_rng(3)
+    xi = np.sqrt(integ.dt) * integ._noise(cur, rng.standard_normal((2, integ.n_random)))
+    ds, _ = integ._solve(cur, xi - integ.dt * cur.g)
+    qp, conv = integ._project(cur, ds)
+    assert conv.all()
+    new = integ._point(qp, equilibrate=False)
+    lq, d = integ._log_q(cur, new)
+    assert np.abs(d - ds).max() < 1e-8 * np.abs(ds).max()
+    S, F = integ.slow, integ.fast
+    sc = integ._stretch
+
+    def d_of(qs, b):  # the explicit inverse, the drag-free DOFs at equilibrium
+        q = new.q[b : b + 1].copy()
+        q[:, S] = qs
+        q = integ._equilibrate(q)[0]
+        c_to = sc.values(sc.element_dofs(q))[0]
+        D = qs - cur.q[b, S]
+        lam = cur.GWinv[b] @ (cur.c[b] + cur.Gs[b] @ D - c_to)
+        return D - cur.W[b] @ lam
+
+    for b in range(2):
+        h = 1e-7 * np.abs(new.q[b, S]).max()
+        J = np.empty((len(S), len(S)))
+        for i in range(len(S)):
+            e = np.zeros(len(S))
+            e[i] = h
+            J[:, i] = (d_of(new.q[b, S] + e, b) - d_of(new.q[b, S] - e, b)) / (2 * h)
+        ld_fd = np.linalg.slogdet(J)[1]
+        ld = np.linalg.slogdet(new.Gs[b] @ cur.W[b])[1] - cur.logdetGW[b]
+        assert abs(ld_fd - ld) < 1e-5, (ld_fd, ld)
+    del F
+
+
+@pytest.mark.parametrize(("dt", "floor"), [(0.01, 0.5), (0.1, 0.2)])
+def test_the_projected_proposal_mixes_where_the_linear_one_is_stuck(dt, floor):
+    """EA L/kT = 1e9: the linearised proposal's acceptance is below 0.15 (it was the sampler
+    before the projection); the projected one meets the issue's floors."""
+    acc = {}
+    for prop in ("linear", "auto"):
+        s = femld.run_scene(
+            stiff_scene(1e9, 1e-3, dt=dt, t=40 * dt, ensemble=8, proposal=prop)
+        ).summary
+        acc[prop] = s["acceptance"]
+        assert s["proposal"] == ("linear" if prop == "linear" else "projected")
+    assert acc["linear"] < 0.15, acc
+    assert acc["auto"] >= floor, acc
+
+
+def test_the_stiff_filament_matches_the_exact_discrete_theory():
+    """2D, EA L/kT = 1e9, eps = 1e-3 (the case that came out at -14 F_c0 with exit 0): the
+    zero-variance mean (with the shell's dilation control) within max(3 SE, 3 %) of the theory,
+    its SE below 0.03 max(|theory|, F_c0)."""
+    EA, eps = 1e9, 1e-3
+    sc = stiff_scene(EA, eps, dt=0.1, t=60.0, ensemble=48)
+    s = femld.run_scene(sc.model_copy(update={"run": sc.run.model_copy(update={"sample_every": 1})}))
+    s = s.summary
+    th = theory(EA, eps, 2)
+    o = s["observables"]["axial_force:zv"]
+    m, se = o["mean"], o["sem"]
+    budget = 0.03 * max(abs(th), F_C)
+    assert se < budget, f"SE {se / F_C:.3f} F_c0 above the budget {budget / F_C:.3f} F_c0"
+    assert abs(m - th) < max(3 * se, 0.03 * abs(th)), (
+        f"<F>/F_c0 = {m / F_C:.4f} +/- {se / F_C:.4f} vs theory {th / F_C:.4f}"
+    )
+    assert s["acceptance"] > 0.5 and s["proposal"] == "projected"
+
+
+# -- the full table of the issue (validate) -------------------------------------------------------
+CASES = [
+    (EA, dim, eps)
+    for EA in (1e7, 1e8, 1e9)
+    for dim in (2, 3)
+    for eps in ("1e-3", "3eps_c0")
+]
+
+
+@pytest.mark.validate
+@pytest.mark.parametrize(("EA", "dim", "eps"), CASES, ids=[f"{a:g}-{d}D-{e}" for a, d, e in CASES])
+def test_stiff_filament_table(EA, dim, eps):
+    """Every case: acceptance >= 0.5 at dt = 0.01 tau_1 and >= 0.2 at 0.1 tau_1 (short runs);
+    the mean force at 0.1 tau_1 within max(3 SE, 3 %) of the theory, SE below 0.03
+    max(|theory|, F_c0)."""
+    e = 1e-3 if eps == "1e-3" else 3 * eps_c0(EA)
+    th = theory(EA, e, dim)
+    short = femld.run_scene(stiff_scene(EA, e, dim, dt=0.01, t=0.6, ensemble=8)).summary
+    assert short["acceptance"] >= 0.5, f"acceptance {short['acceptance']:.3f} at dt = 0.01 tau_1"
+    s = femld.run_scene(stiff_scene(EA, e, dim, dt=0.1, t=60.0, ensemble=32, seed=5)).summary
+    assert s["acceptance"] >= 0.2, f"acceptance {s['acceptance']:.3f} at dt = 0.1 tau_1"
+    o = min(
+        (s["observables"][k] for k in ("axial_force", "axial_force:zv")), key=lambda o: o["sem"]
+    )
+    m, se = o["mean"], o["sem"]
+    assert se < 0.03 * max(abs(th), F_C), f"SE {se / F_C:.3f} F_c0"
+    assert abs(m - th) < max(3 * se, 0.03 * abs(th)), (
+        f"<F>/F_c0 = {m / F_C:.4f} +/- {se / F_C:.4f} vs theory {th / F_C:.4f}"
+    )
+
+
+# -- the state: counts, bitwise splits and resumes ------------------------------------------------
+def test_the_summary_counts_failed_and_irreversible_projections():
+    s = femld.run_scene(stiff_scene(1e9, 1e-3, dt=0.1, t=2.0, ensemble=4)).summary
+    assert s["proposal"] == "projected" and s["shell_ratio"] > 1
+    for key in ("projection_failed", "projection_irreversible", "projection_failed_fraction"):
+        assert key in s
+    assert 0 <= s["projection_failed_fraction"] < 0.2
+
+
+def _copy(s):
+    rng = np.random.Generator(np.random.PCG64())
+    rng.bit_generator.state = s.rng.bit_generator.state
+    acc = None if s.accepted is None else s.accepted.copy()
+    return State(q=s.q.copy(), t=s.t, step=s.step, rng=rng, accepted=acc, extra=dict(s.extra))
+
+
+def test_a_split_run_repeats_the_uninterrupted_one_bitwise():
+    sc = stiff_scene(1e9, 1e-3, dt=0.1, t=2.4, ensemble=3)
+    model = sc.compile()
+    st0 = build_simulation(sc, model).initial_state()
+    whole = build_simulation(sc, model).integrator.advance(_copy(st0), 24)
+    for split in (1, 11):
+        half = build_simulation(sc, model).integrator.advance(_copy(st0), split)
+        again = build_simulation(sc, model).integrator.advance(half, 24 - split)
+        assert again.q.tobytes() == whole.q.tobytes()
+        assert again.accepted.tobytes() == whole.accepted.tobytes()
+        for key in (Metropolis.FAILED_KEY, Metropolis.IRREVERSIBLE_KEY):
+            assert again.extra[key].tobytes() == whole.extra[key].tobytes()
+
+
+class _Crash(Exception):
+    pass
+
+
+class _CrashAt(Reporter):
+    def __init__(self, step):
+        super().__init__(every=step)
+        self.step = step
+
+    def report(self, sim, snap):
+        if snap.step == self.step:
+            raise _Crash
+
+
+def test_a_checkpointed_run_resumes_bitwise():
+    sc = stiff_scene(1e9, 1e-3, dt=0.1, t=2.4, ensemble=3)
+    model = sc.compile()
+    ref = build_simulation(sc, model).run()
+    with tempfile.TemporaryDirectory() as tmp:
+        ck = Path(tmp) / "ck.npz"
+        sim = build_simulation(sc, model, [CheckpointReporter(ck, 8, scene=sc), _CrashAt(8)])
+        with pytest.raises(_Crash):
+            sim.run()
+        r = resume(ck)
+    assert r.result.state.q.tobytes() == ref.state.q.tobytes()
+    assert r.result.summary["projection_failed"] == ref.summary["projection_failed"]
+
+
+# -- the start ------------------------------------------------------------------------------------
+def test_a_taut_filament_starts_near_its_tension():
+    """eps = 3 eps_c0 at EA L/kT = 1e9: the Laplace draws about the athermal equilibrium store
+    ~1e-3 of length against a shell at 3e-6 and start at hundreds of Euler loads of tension;
+    projected onto the shells they start within a few thermal tension widths of it."""
+    from femld.observables import compile_observables, evaluate
+    from femld.scene import ObservableSpec
+    from femld.start import initial_states
+
+    sc = stiff_scene(1e9, 3 * eps_c0(1e9), ensemble=16)
+    model = sc.compile()
+    q = initial_states(model, sc.run)
+    (F,) = compile_observables(model, [ObservableSpec(name="axial_force")])
+    f = evaluate(model, [F], model.full(q))["axial_force"]
+    width = np.sqrt(KT * 1e9 / L)  # thermal tension fluctuation (kT EA / L)^(1/2)
+    assert np.all(np.abs(f - theory(1e9, 3 * eps_c0(1e9), 2)) < 5 * width), f / F_C
+
+
+# -- bad input ------------------------------------------------------------------------------------
+def test_projected_proposal_without_stretching_is_refused():
+    d = stiff_scene(1e9, 1e-3).model_dump()
+    for fil in d["model"]["filaments"]:
+        fil["material"].pop("EA")
+    d["model"]["supports"] = d["model"]["supports"][:1] + [
+        {"type": "hinge", "filament": "f1", "at": "end"}
+    ]
+    d["model"]["element_options"] = {}
+    d["observe"] = ["midpoint_w2"]
+    d["integrator"]["proposal"] = "projected"
+    with pytest.raises(ModelError, match="proposal"):
+        femld.run_scene(femld.Scene.model_validate(d))
+
+
+def test_an_unknown_proposal_is_named():
+    with pytest.raises(ModelError, match="proposal = 'curved'"):
+        femld.run_scene(stiff_scene(1e9, 1e-3, proposal="curved"))
+
+
+# -- convergence diagnostics ----------------------------------------------------------------------
+def test_rhat_and_ess_are_those_of_arviz_stats():
+    """The rank-normalised split R-hat and the bulk ESS of Vehtari et al. (2021), against the
+    reference implementation on correlated, heavy-tailed and drifting chains."""
+    az = pytest.importorskip("arviz_stats.base").array_stats
+    from femld.diagnostics import ess_bulk, rhat
+
+    rng = np.random.default_rng(11)
+    for M, N, kind in [(4, 200, "ar"), (8, 150, "t"), (3, 301, "drift"), (16, 64, "ar")]:
+        if kind == "ar":
+            x = np.zeros((M, N))
+            for t in range(1, N):
+                x[:, t] = 0.9 * x[:, t - 1] + rng.normal(size=M)
+        elif kind == "t":
+            x = rng.standard_t(2, size=(M, N))
+        else:
+            x = rng.normal(size=(M, N)) + np.linspace(0, 2, N)
+        assert rhat(x.T) == pytest.approx(
+            float(az.rhat(x, chain_axis=0, draw_axis=1, method="rank")), rel=1e-10
+        )
+        assert ess_bulk(x.T) == pytest.approx(
+            float(az.ess(x, chain_axis=0, draw_axis=1, method="bulk")), rel=1e-10
+        )
+
+
+def test_a_stuck_chain_is_flagged():
+    """The linearised proposal on the EA L/kT = 1e9 filament barely moves: the summary says so
+    (R-hat or ESS) instead of printing a confident number."""
+    s = femld.run_scene(
+        stiff_scene(1e9, 1e-3, dt=0.01, t=1.0, ensemble=8, proposal="linear")
+    ).summary
+    assert any("have not mixed" in w for w in s["warnings"]), s.get("warnings")
+    o = s["observables"]["axial_force"]
+    assert o["ess"] < 100 or o["rhat"] > 1.01
+
+
+def test_a_mixed_chain_is_not_flagged():
+    """An inextensible filament (exact draws at the start, every move accepted): R-hat below
+    1.01 and ESS above 100 for every observable, no warning."""
+    d = {
+        "model": {
+            "bath": {"kT": 1.0, "xi": 1.0, "noise": "consistent"},
+            "filaments": [
+                {"id": "f", "points": [[0, 0], [1, 0]], "n_elements": 6, "material": {"EI": 1.0}}
+            ],
+            "supports": [
+                {"type": "hinge", "filament": "f", "at": "start"},
+                {"type": "hinge", "filament": "f", "at": "end"},
+            ],
+        },
+        "integrator": {"type": "metropolis", "dt": 0.02},
+        "run": {"t_end": 8.0, "burn_in": 0.0, "sample_every": 4, "ensemble": 32, "seed": 2},
+        "observe": ["midpoint_w2", "energy"],
+    }
+    s = femld.run_scene(femld.Scene.model_validate(d)).summary
+    for key, o in s["observables"].items():
+        assert o["rhat"] < 1.01 and o["ess"] > 100, (key, o)
+    assert not any("have not mixed" in w for w in s.get("warnings", []))
