@@ -44,6 +44,17 @@ SE_ref^2)``.  Points: ``implicit`` theta = 1 and 1/2 at the paper dt (t* / 400 =
 ``euler-maruyama`` is timed per step at half its explicit limit and its time to +/-1 % is
 projected (it is far beyond any run here).
 
+Part D, stiff filaments and the 1.2 um paper network (the stiff-sampling issue): the
+``metropolis`` proposal ``linear`` (the linearised implicit step) against ``auto`` (projected
+onto the stretching shells where they are thin, :mod:`femld.stiff`).  (i) The stiff filament:
+2D, 10 elements, EI/(kT L) = 100, eps = 1e-3, EA L/kT = 1e7, 1e8 and 1e9, dt = 0.1 tau_1, 32
+members, 40 tau_1 with a burn-in of 8 tau_1; the estimate is ``axial_force:zv`` (with the
+shells' dilation control) against the exact discrete theory.  (ii) The paper network of the
+1.2 um material (EI/(kT L) = 10, EA L/kT = 1e7, 139 co-rotational elements) at gamma = 1e-3
+and the paper dt (t*/400 = 2.05e-5): <energy> against the harmonic value U_0 + n_slow kT / 2,
+whose difference is the anharmonic correction, and the time to +/-1 % on <energy>.  (iii) The
+cost of one proposal of each kind on that network (ms per member-step, B = 4).
+
 How a measured bias enters the time to +/-1 % (parts B and C): a bias larger than twice its
 own SE is *resolved* and used as it is; a smaller one cannot be told from noise and is taken
 as 0.  For ``metropolis``, whose bias is zero by construction, that is the expected case (its
@@ -54,7 +65,7 @@ the members): a start transient that the burn-in left shows up there, not in the
 
 Usage::
 
-    python benchmarks/accuracy_vs_cost.py [--quick] [--parts ABC] [--csv out.csv]
+    python benchmarks/accuracy_vs_cost.py [--quick] [--parts ABCD] [--csv out.csv]
         [--plot out.png] [--md out.md]
     python benchmarks/accuracy_vs_cost.py --from-csv out.csv [--plot out.png] [--md out.md]
 """
@@ -672,6 +683,169 @@ def confirm_c(rows, quick: bool) -> list[dict]:
     return out
 
 
+# -- part D: stiff filaments and the 1.2 um network (linear against projected proposal) ----------
+D_EA = (1e7, 1e8, 1e9)
+D_T, D_BURN = 40.0, 8.0
+
+
+def stiff_filament(EA, proposal, B, T, burn, seed, dt=0.1):
+    """The issue's stiff filament (2D, n = 10, eps = 1e-3) as a scene."""
+    return femld.Scene.model_validate(
+        {
+            "model": {
+                "bath": {"kT": KT, "xi": XI, "noise": "consistent"},
+                "filaments": [
+                    {
+                        "id": "f1",
+                        "points": [[0.0, 0.0], [L, 0.0]],
+                        "n_elements": 10,
+                        "material": {"EI": EI, "EA": EA},
+                    }
+                ],
+                "supports": [
+                    {"type": "hinge", "filament": "f1", "at": "start"},
+                    {
+                        "type": "prescribed",
+                        "filament": "f1",
+                        "at": "end",
+                        "displacement": [-1e-3 * L, 0.0],
+                    },
+                ],
+            },
+            "integrator": {"type": "metropolis", "dt": dt * TAU1, "proposal": proposal},
+            "run": {
+                "t_end": T * TAU1,
+                "burn_in": burn * TAU1,
+                "sample_every": 1,
+                "ensemble": B,
+                "seed": seed,
+            },
+            "observe": [{"name": "axial_force", "estimator": "zero-variance"}],
+        }
+    )
+
+
+def _d_row(label, n, dt_tau, dt, B, res, wall, key, value, ref, sem):
+    bias = value / ref - 1.0
+    sem_rel = sem / abs(ref)
+    t1, note = time_to_target(wall, sem_rel, bias, sem_rel)
+    row = {
+        "part": "D",
+        "label": label,
+        "integrator": "metropolis",
+        "theta": 1.0,
+        "noise": "consistent",
+        "n": n,
+        "dt_over_tau1": dt_tau,
+        "dt": dt,
+        "ensemble": B,
+        "steps": res.summary["steps"],
+        "wall_s": wall,
+        "observable": key,
+        "value": value,
+        "reference": ref,
+        "value_rel": value / ref,
+        "bias_rel_exact": bias,
+        "bias_se_rel": sem_rel,
+        "sem_rel": sem_rel,
+        "err95_rel": abs(bias) + 1.96 * sem_rel,
+        "z_vs_chain": (value - ref) / sem,
+        "acceptance": res.summary.get("acceptance", np.nan),
+        "t_for_1pct_s": t1,
+        "t_for_1pct_note": note,
+        "sem_rel_predicted": np.nan,
+    }
+    print_row(row)
+    return row
+
+
+def part_d(quick: bool) -> list[dict]:
+    from femld.networks.paper import paper_network, paper_scene
+    from femld.start import athermal_equilibrium
+
+    rows = []
+    T, burn = (16.0, 4.0) if quick else (D_T, D_BURN)
+    Kb, G = hinged_beam_matrices(10, L, EI)
+    for EA in D_EA:
+        th = discrete_axial_force(1e-3, Kb, G, EA, L, KT, dim=2)
+        for prop in ("linear", "auto"):
+            sc = stiff_filament(EA, prop, 32, T, burn, seed=int(np.log10(EA)))
+            t0 = time.perf_counter()
+            res = femld.run_scene(sc)
+            wall = time.perf_counter() - t0
+            o = res.summary["observables"]["axial_force:zv"]
+            label = f"EA L/kT={EA:.0e} {res.summary['proposal']}"
+            rows.append(
+                _d_row(
+                    label,
+                    10,
+                    0.1,
+                    0.1 * TAU1,
+                    32,
+                    res,
+                    wall,
+                    "axial_force:zv",
+                    o["mean"],
+                    th,
+                    o["sem"],
+                )
+            )
+    # the 1.2 um network at gamma = 1e-3, the paper dt
+    net = paper_network(seed=3, material="ATP-1.2um")
+    net = net.model_copy(update={"shear": net.shear.model_copy(update={"gamma": GAMMA})})
+    steps, B = (200, 4) if quick else (800, 8)
+    base = paper_scene(net, steps=400, ensemble=B)
+    dt = base.integrator.dt
+    model = base.compile()
+    n_slow = model.n_red - len(model.fast_axial)
+    from femld.assembly import total_energy
+
+    U0 = float(total_energy(model, athermal_equilibrium(model)[None])[0])
+    harmonic = U0 + 0.5 * n_slow * KT
+    for prop in ("linear", "auto"):
+        d = base.model_dump()
+        d["integrator"]["proposal"] = prop
+        d["run"].update(t_end=steps * dt, burn_in=0.25 * steps * dt, sample_every=2)
+        d["observe"] = ["energy"]
+        sc = femld.Scene.model_validate(d)
+        t0 = time.perf_counter()
+        res = femld.run_scene(sc, model=model)
+        wall = time.perf_counter() - t0
+        o = res.summary["observables"]["energy"]
+        label = f"1.2um network {res.summary['proposal']}"
+        rows.append(
+            _d_row(label, 139, np.nan, dt, B, res, wall, "energy", o["mean"], harmonic, o["sem"])
+        )
+    # the cost of one proposal of each kind (the same states, 20 steps, B = 4)
+    from femld.integrators.metropolis import Metropolis
+    from femld.start import initial_states
+
+    q0 = initial_states(model, base.run)[:4]
+    for prop in ("linear", "projected"):
+        integ = Metropolis(model, dt, proposal=prop)
+        st = integ.advance(State.initial(model, 4, 0, q0), 2)
+        t0 = time.perf_counter()
+        st = integ.advance(st, 20)
+        ms = 1000 * (time.perf_counter() - t0) / (20 * 4)
+        print(f"D proposal cost {prop:10s} {ms:.2f} ms per member-step", flush=True)
+        rows.append(
+            {
+                "part": "D",
+                "label": f"proposal cost {prop}",
+                "integrator": "metropolis",
+                "n": 139,
+                "dt": dt,
+                "ensemble": 4,
+                "steps": 20,
+                "wall_s": ms / 1000,
+                "observable": "ms_per_member_step",
+                "value": ms,
+                "acceptance": float(st.accepted.mean() / st.step),
+            }
+        )
+    return rows
+
+
 def print_row(r):
     if r["part"] == "A":
         print(
@@ -683,7 +857,7 @@ def print_row(r):
             flush=True,
         )
         return
-    dt = f"dt={r['dt_over_tau1']:7.3g} tau1" if r["part"] == "B" else f"dt={r['dt']:9.3g}"
+    dt = f"dt={r['dt_over_tau1']:7.3g} tau1" if r["part"] in "BD" else f"dt={r['dt']:9.3g}"
     acc = r["acceptance"]
     print(
         f"{r['part']} {r['label']:26s} {r['observable']:15s} n={r['n']:3d} B={r['ensemble']:5d} "
@@ -738,7 +912,7 @@ def confirm_verdict(r) -> str:
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--quick", action="store_true")
-    ap.add_argument("--parts", default="ABC", help="which parts to run (default ABC)")
+    ap.add_argument("--parts", default="ABCD", help="which parts to run (default ABCD)")
     ap.add_argument("--csv", default=None)
     ap.add_argument("--plot", default=None)
     ap.add_argument("--md", default=None, help="write the results tables (markdown)")
@@ -801,6 +975,8 @@ def run_parts(args) -> list[dict]:
         rows_c = part_c(args.quick)
         rows += rows_c
         rows += confirm_c(rows_c, args.quick)
+    if "D" in args.parts:
+        rows += part_d(args.quick)
     if "A" in args.parts:
         print("\nTime for +/-1 % (95 %) on <w(L/2)^2> (extrapolated from the measured runs):")
         for label in sorted({r["label"] for r in rows if r["part"] == "A"} - {best["label"]}):
@@ -884,7 +1060,11 @@ def plot(rows, path):
     from matplotlib.lines import Line2D
     from matplotlib.ticker import NullFormatter
 
-    parts = [p for p in "ABC" if any(r["part"] == p for r in rows)]
+    parts = [
+        p
+        for p in "ABCD"
+        if any(r["part"] == p and r.get("observable") != "ms_per_member_step" for r in rows)
+    ]
     fig, axes = plt.subplots(1, len(parts), figsize=(6.2 * len(parts), 5.4), squeeze=False)
     axes = dict(zip(parts, axes[0], strict=True))
     ylabel = "95 % error [%]  (|bias| + 1.96 SE)"
@@ -995,6 +1175,25 @@ def plot(rows, path):
         ax.set_title(
             r"C. paper network, $\gamma = 10^{-3}$, bias vs the reference run"
             "\n(the reference's own error included)"
+        )
+    if "D" in axes:
+        ax = axes["D"]
+        sel = [r for r in rows if r["part"] == "D" and r["observable"] != "ms_per_member_step"]
+        for i, case in enumerate(sorted({r["label"].rsplit(" ", 1)[0] for r in sel})):
+            for prop, mk in (("linear", "x"), ("projected", "o")):
+                pts = [r for r in sel if r["label"] == f"{case} {prop}"]
+                if pts:
+                    ax.loglog(
+                        [float(r["wall_s"]) for r in pts],
+                        [100 * float(r["err95_rel"]) for r in pts],
+                        mk,
+                        color=f"C{i}",
+                        ms=8,
+                        label=f"{case}, {prop}",
+                    )
+        ax.set_title(
+            "D. stiff filaments (F vs the discrete theory) and the 1.2 µm network\n"
+            r"($\langle U\rangle$ vs harmonic), linear vs projected proposal"
         )
     for part, ax in axes.items():
         ax.axhline(100 * TARGET, color="r", ls=":", lw=0.8, label="±1 % target")
@@ -1203,6 +1402,43 @@ def write_md(rows, path, argv, total):
                 f"{_target([r], lim)}.**",
                 "",
             ]
+    sel = [r for r in rows if r["part"] == "D"]
+    if sel:
+        out += [
+            "## Part D: stiff filaments and the 1.2 µm network, linear against projected",
+            "",
+            "The stiff filament (2D, 10 elements, ε = 10⁻³, dt = 0.1 τ₁, 32 members, "
+            f"{D_T:g} τ₁, burn-in {D_BURN:g} τ₁), `axial_force:zv` against the discrete theory; "
+            "the 1.2 µm paper network at γ = 10⁻³ and the paper dt, ⟨energy⟩ against the harmonic "
+            "U₀ + n_slow kT/2 (the difference is the anharmonic correction).",
+            "",
+            "| case | proposal | B | steps | wall [s] | acceptance | value | reference | "
+            "difference ± SE | time to ±1 % |",
+            "|---|---|---:|---:|---:|---:|---:|---:|---:|---:|",
+        ]
+        for r in sel:
+            if r["observable"] == "ms_per_member_step":
+                continue
+            case, prop = r["label"].rsplit(" ", 1)
+            out.append(
+                f"| {case} | {prop} | {r['ensemble']} | {r['steps']} | {float(r['wall_s']):.1f} | "
+                f"{float(r['acceptance']):.3f} | {float(r['value']):.5g} | "
+                f"{float(r['reference']):.5g} | {_pct(float(r['bias_rel_exact']))} ± "
+                f"{100 * float(r['sem_rel']):.2f} % | {_t(r)} |"
+            )
+        cost = {
+            r["label"].split()[-1]: float(r["value"])
+            for r in sel
+            if r["observable"] == "ms_per_member_step"
+        }
+        if len(cost) == 2:
+            out += [
+                "",
+                f"One proposal on the 1.2 µm network: linear {cost['linear']:.1f} ms, projected "
+                f"{cost['projected']:.1f} ms per member-step (ratio "
+                f"{cost['projected'] / cost['linear']:.2f}; target ≤ 4).",
+            ]
+        out.append("")
     bn = root / "benchmarks" / "bench_network.csv"
     if bn.exists():
         net = [r for r in csv.DictReader(bn.open()) if r.get("network") == "paper"]
