@@ -30,24 +30,21 @@ PANELS = (
 )
 
 
-#: the 1.2 um material (EI ten times smaller, EA ten times larger) needs a time step about
-#: 400 times below the paper's for the exact sampler to accept moves (0.45 at 5e-8 against
-#: 0 at the paper's 2.05e-5): its chains are short (t* = 0.2 in 2000 steps) and start from the
-#: Laplace equilibrium draw, on every second strain level
-SHORT_CHAINS = {"ATP-1.2um": {"tstar": 0.2, "steps": 2000, "every_other": True}}
+#: the 1.2 um material (EI ten times smaller, EA ten times larger) is sampled at the paper's
+#: dt too: the projected proposal (``metropolis`` ``proposal: auto``) keeps its stiff
+#: stretching shells and accepts about 0.7 of the moves where the linearised one accepted none;
+#: its thermal stress is noisier (the tension noise of EA L/kT = 1e7), so it runs more members
+ENSEMBLE = {"ATP-1.2um": 4}
 
 
-def sweep(material: str, cfg: dict, seed: int = 0):
+def sweep(material: str, cfg: dict, seed: int = 0, ensemble: int | None = None):
     net = paper_network(material=material)
-    short = SHORT_CHAINS.get(material)
     tstar, steps, strains = 8.0, cfg["steps"], cfg["strains"]
-    if short is not None:
-        tstar = short["tstar"]
-        steps = max(cfg["steps"], short["steps"] * cfg["steps"] // 400)
-        strains = strains[::2] if short["every_other"] and len(strains) > 4 else strains
-    scene = paper_scene(net, tstar=tstar, steps=steps, ensemble=cfg["ensemble"], seed=seed)
+    B = ensemble or cfg["ensemble"] * ENSEMBLE.get(material, 1)
+    scene = paper_scene(net, tstar=tstar, steps=steps, ensemble=B, seed=seed)
     table = strain_sweep(scene, strains)
     table.meta["tstar"] = tstar
+    table.meta["ensemble"] = B
     return table
 
 
@@ -72,7 +69,8 @@ def plot_panel(ax, table, title):
         ms=4,
         capsize=2,
         label=(
-            f"with noise, zero-variance estimate, 1 SE (metropolis, 4 runs, t* = {tstar:g}, "
+            f"with noise, zero-variance estimate, 1 SE (metropolis, "
+            f"{table.meta.get('ensemble', 4)} runs, t* = {tstar:g}, "
             f"acceptance {acc:.2f})"
         ),
     )
@@ -112,6 +110,11 @@ def plot_panel(ax, table, title):
 def main(argv=None):
     ap = mode_parser(__doc__, "figures/network_fig7.png")
     ap.add_argument("--replot", action="store_true", help="re-plot the tables of <out>.*.json")
+    ap.add_argument(
+        "--materials",
+        default=",".join(m for m, _ in PANELS),
+        help="panels to run (the others are re-plotted from <out>.*.json)",
+    )
     args = ap.parse_args(argv)
     import matplotlib
 
@@ -125,7 +128,7 @@ def main(argv=None):
     for ax, (material, title) in zip(axes, PANELS, strict=True):
         t0 = time.perf_counter()
         dest = out.with_suffix(f".{material}.json")
-        if args.replot:  # the tables this script wrote before
+        if args.replot or material not in args.materials.split(","):  # tables written before
             table = ShearTable.from_json(dest.read_text())
             plot_panel(ax, table, title)
             print(f"{material}: re-plotted from {dest}")

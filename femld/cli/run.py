@@ -44,7 +44,8 @@ def cmd_run(args) -> int:
         return 1
     dest = _write_summary(Path(args.out), res.summary)
     for w in res.summary.get("warnings", []):
-        if w.startswith("acceptance "):  # known only at the end (the others printed at start)
+        # known only at the end (the others were printed at the start)
+        if w.startswith(("acceptance ", "the chains have not mixed")):
             _warn(w)
     if not args.quiet:
         s = res.summary

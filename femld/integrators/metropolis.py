@@ -37,6 +37,38 @@ rational and exactly reversible with respect to ``N(K^-1 f, kT K^-1)``: every mo
 step (amplification ``1/(1 + lambda dt)``) at the price of a Cholesky factor of ``N(s)`` per
 proposal, and needs ``N(s)`` positive definite (a move to a state where it is not is rejected).
 
+Projected proposal (``proposal: auto`` where the model has thin stretching shells, or
+``projected``).  A stiff filament (``EA L / kT`` of 1e7 to 1e9) holds its length to within
+``sigma_j = (kT / k_j)^{1/2}`` of the shells ``c_j(s) = const`` of :mod:`femld.stiff`, which the
+linearised step leaves by its curvature, ``O(|Delta|^2)``.  The step ``d`` is drawn as above,
+with the operator ``H`` the Schur complement of the tangent without the shells' elements' axial
+geometric stiffness (their Gauss-Newton tangent, which does not follow the thermal tension), and
+put back onto the shells along ``W = A^-1 G_s^T`` (``G_s`` the shells' total gradients on the
+slow DOFs):
+
+.. math:: s' = s + d + W\lambda, \qquad c(s') = c(s) + G_s(s)\, d ,
+
+solved for ``lambda`` by Newton's method (:meth:`Metropolis._project`).  The map ``d -> s'`` has
+the explicit inverse ``d = Delta - W lambda``, ``lambda = (G_s W)^{-1}(c(s) + G_s Delta -
+c(s'))``, and the Jacobian determinant ``det(G_s(s') W) / det(G_s W)``, so
+
+.. math:: \log q(s' \mid s) = \log q_\text{lin}(d \mid s)
+          + \log|\det G_s(s') W| - \log|\det G_s(s) W| ,
+
+exactly (:meth:`Metropolis._log_q`).  The shells' equations can have several roots, so a move is
+accepted only if the projection of the reverse step from ``s'`` lands on ``s`` (Zappa,
+Holmes-Cerfon & Goodman 2018); a projection that fails, or does not return, is a rejection and
+is counted (``summary["projection_failed"]``, ``["projection_irreversible"]``).  The kernel is a
+fixed function of the state, which is all detailed balance asks: a state whose shells'
+gradients are degenerate (the straight reference) or whose anchored shells store less than
+:data:`SHELL_REACH_MIN` widths of length (a taut filament) proposes the linearised step with the
+full tangent instead.  ``auto`` projects where a pilot of :data:`SHELL_PILOT_DRAWS` noise draws at
+the reference state finds the linearised step leaving the shells by ``(sum_j rho_j^2)^{1/2} >=``
+:data:`SHELL_RATIO_MIN` widths; elsewhere (every softer model) it is the linear proposal,
+unchanged.  Cost: the projection (a few force and strain evaluations per member, twice with the
+reverse check) and one more Schur complement; 2x the linearised step on the 1.2 um paper
+network.
+
 Dynamics: the accepted chain is a discretisation of the overdamped Langevin dynamics whose
 time-step error is that of the proposal (weak order 1, order 2 for linear models at
 ``theta = 1/2``), so time correlations are approximate while every static average is exact.
