@@ -1,6 +1,10 @@
-"""Scene builders shared by the tests."""
+"""Scene builders and run helpers shared by the tests."""
 
 from __future__ import annotations
+
+import numpy as np
+
+from femld.reporters.base import Reporter
 
 
 def filament_scene(
@@ -52,3 +56,27 @@ def filament_scene(
             "seed": seed,
         }
     return d
+
+
+def copy_state(s):
+    """An independent copy of a State (its random stream included)."""
+    rng = np.random.Generator(np.random.PCG64())
+    rng.bit_generator.state = s.rng.bit_generator.state
+    acc = None if s.accepted is None else s.accepted.copy()
+    return type(s)(q=s.q.copy(), t=s.t, step=s.step, rng=rng, accepted=acc, extra=dict(s.extra))
+
+
+class Crash(Exception):
+    """Raised by :class:`CrashAt` (a run killed at a given step)."""
+
+
+class CrashAt(Reporter):
+    """A reporter that kills the run at ``step`` (checkpoint-resume tests)."""
+
+    def __init__(self, step):
+        super().__init__(every=step)
+        self.step = step
+
+    def report(self, sim, snap):
+        if snap.step == self.step:
+            raise Crash

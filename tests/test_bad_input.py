@@ -502,9 +502,12 @@ def test_reference_start_with_short_burn_in_warns(tmp_path, capsys):
 
 
 def test_long_enough_run_has_no_time_scale_warning(tmp_path, capsys):
+    """3 tau_1 is long enough for the time-scale check; its 2 members and ~30 samples are not
+    enough for the chains' diagnostics, whose warning is the only one left."""
     d = short(t_end=3 * TAU_HINGED, sample_every=1000)
     code, _, err = cli(capsys, "run", write(tmp_path, d), "--out", tmp_path / "o", "--quiet")
-    assert code == 0 and "warning" not in err
+    warnings = [ln for ln in err.splitlines() if "warning" in ln]
+    assert code == 0 and all("the chains have not mixed" in w for w in warnings), err
 
 
 def _two_filaments(observe):

@@ -7,16 +7,14 @@ from __future__ import annotations
 import tempfile
 from pathlib import Path
 
-import numpy as np
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
-from scenes import filament_scene
+from scenes import Crash, CrashAt, copy_state, filament_scene
 
 import femld
 from femld.api import build_simulation
 from femld.recording.checkpoint import CheckpointReporter, resume
-from femld.reporters.base import Reporter
 
 N_STEPS = 24
 
@@ -55,15 +53,8 @@ def case(request):
     assert model.linear == (kw.get("EA", 1e3) is None)
     sim = build_simulation(sc, model)
     st0 = sim.initial_state()
-    whole = sim.integrator.advance(_copy(st0), N_STEPS)
+    whole = sim.integrator.advance(copy_state(st0), N_STEPS)
     return sc, model, st0, whole, sim.run()
-
-
-def _copy(s):
-    rng = np.random.Generator(np.random.PCG64())
-    rng.bit_generator.state = s.rng.bit_generator.state
-    acc = None if s.accepted is None else s.accepted.copy()
-    return type(s)(q=s.q.copy(), t=s.t, step=s.step, rng=rng, accepted=acc, extra=dict(s.extra))
 
 
 def _fresh_integrator(sc, model):
@@ -75,26 +66,12 @@ def _fresh_integrator(sc, model):
 def test_two_advance_calls_equal_one(case, split):
     sc, model, st0, whole, _ = case
     integ = _fresh_integrator(sc, model)  # no cache carried over from the reference run
-    half = integ.advance(_copy(st0), split)
+    half = integ.advance(copy_state(st0), split)
     again = _fresh_integrator(sc, model).advance(half, N_STEPS - split)
     assert again.step == whole.step
     assert again.q.tobytes() == whole.q.tobytes()
     if whole.accepted is not None:
         assert again.accepted.tobytes() == whole.accepted.tobytes()
-
-
-class _Crash(Exception):
-    pass
-
-
-class _CrashAt(Reporter):
-    def __init__(self, step):
-        super().__init__(every=step)
-        self.step = step
-
-    def report(self, sim, snap):
-        if snap.step == self.step:
-            raise _Crash
 
 
 @settings(max_examples=3, deadline=None)
@@ -103,8 +80,8 @@ def test_checkpoint_resume_is_bitwise(case, at):
     sc, model, _, _, ref = case
     with tempfile.TemporaryDirectory() as tmp:
         ck = Path(tmp) / "ck.npz"
-        sim = build_simulation(sc, model, [CheckpointReporter(ck, at, scene=sc), _CrashAt(at)])
-        with pytest.raises(_Crash):
+        sim = build_simulation(sc, model, [CheckpointReporter(ck, at, scene=sc), CrashAt(at)])
+        with pytest.raises(Crash):
             sim.run()
         r = resume(ck)
     assert r.result.state.step == ref.state.step

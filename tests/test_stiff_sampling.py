@@ -15,16 +15,15 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from scenes import Crash, CrashAt, copy_state
 
 import femld
 from femld.api import build_simulation
 from femld.elements.beam2d import Beam2D
 from femld.elements.beam3d import Beam3D
-from femld.integrators.base import State
 from femld.integrators.metropolis import Metropolis
 from femld.model import ModelError
 from femld.recording.checkpoint import CheckpointReporter, resume
-from femld.reporters.base import Reporter
 from femld.stiff import stretch_coordinates
 from femld.theory.buckling import discrete_axial_force, hinged_beam_matrices
 
@@ -320,39 +319,18 @@ def test_the_summary_counts_failed_and_irreversible_projections():
     assert 0 <= s["projection_failed_fraction"] < 0.2
 
 
-def _copy(s):
-    rng = np.random.Generator(np.random.PCG64())
-    rng.bit_generator.state = s.rng.bit_generator.state
-    acc = None if s.accepted is None else s.accepted.copy()
-    return State(q=s.q.copy(), t=s.t, step=s.step, rng=rng, accepted=acc, extra=dict(s.extra))
-
-
 def test_a_split_run_repeats_the_uninterrupted_one_bitwise():
     sc = stiff_scene(1e9, 1e-3, dt=0.1, t=2.4, ensemble=3)
     model = sc.compile()
     st0 = build_simulation(sc, model).initial_state()
-    whole = build_simulation(sc, model).integrator.advance(_copy(st0), 24)
+    whole = build_simulation(sc, model).integrator.advance(copy_state(st0), 24)
     for split in (1, 11):
-        half = build_simulation(sc, model).integrator.advance(_copy(st0), split)
+        half = build_simulation(sc, model).integrator.advance(copy_state(st0), split)
         again = build_simulation(sc, model).integrator.advance(half, 24 - split)
         assert again.q.tobytes() == whole.q.tobytes()
         assert again.accepted.tobytes() == whole.accepted.tobytes()
         for key in (Metropolis.FAILED_KEY, Metropolis.IRREVERSIBLE_KEY):
             assert again.extra[key].tobytes() == whole.extra[key].tobytes()
-
-
-class _Crash(Exception):
-    pass
-
-
-class _CrashAt(Reporter):
-    def __init__(self, step):
-        super().__init__(every=step)
-        self.step = step
-
-    def report(self, sim, snap):
-        if snap.step == self.step:
-            raise _Crash
 
 
 def test_a_checkpointed_run_resumes_bitwise():
@@ -361,8 +339,8 @@ def test_a_checkpointed_run_resumes_bitwise():
     ref = build_simulation(sc, model).run()
     with tempfile.TemporaryDirectory() as tmp:
         ck = Path(tmp) / "ck.npz"
-        sim = build_simulation(sc, model, [CheckpointReporter(ck, 8, scene=sc), _CrashAt(8)])
-        with pytest.raises(_Crash):
+        sim = build_simulation(sc, model, [CheckpointReporter(ck, 8, scene=sc), CrashAt(8)])
+        with pytest.raises(Crash):
             sim.run()
         r = resume(ck)
     assert r.result.state.q.tobytes() == ref.state.q.tobytes()
@@ -465,3 +443,34 @@ def test_a_mixed_chain_is_not_flagged():
     for key, o in s["observables"].items():
         assert o["rhat"] < 1.01 and o["ess"] > 100, (key, o)
     assert not any("have not mixed" in w for w in s.get("warnings", []))
+
+
+# -- the paper's 1.2 um network (validate) --------------------------------------------------------
+@pytest.mark.validate
+def test_the_1p2um_paper_network_mixes_at_the_paper_dt_at_equipartition():
+    """The Fig. 7b material (EI/(kT L) = 10, EA L/kT = 1e7) at gamma = 1e-3 and the paper's dt
+    (2.05e-5, where the linearised proposal accepted nothing): acceptance >= 0.3, and <U> - U_0
+    within 3 SE of the harmonic n_slow kT / 2 (SE below 1 % of it), U_0 the athermal energy."""
+    from femld.assembly import total_energy
+    from femld.networks.paper import paper_network, paper_scene
+    from femld.start import athermal_equilibrium
+
+    net = paper_network(seed=3, material="ATP-1.2um")
+    net = net.model_copy(update={"shear": net.shear.model_copy(update={"gamma": 1e-3})})
+    base = paper_scene(net, steps=400, ensemble=8, seed=4)
+    d = base.model_dump()
+    dt = base.integrator.dt
+    d["run"].update(t_end=1600 * dt, burn_in=400 * dt, sample_every=2)
+    d["observe"] = ["energy"]
+    sc = femld.Scene.model_validate(d)
+    model = sc.compile()
+    s = femld.run_scene(sc, model=model).summary
+    assert s["proposal"] == "projected" and s["acceptance"] >= 0.3, s["acceptance"]
+    n_slow = model.n_red - len(model.fast_axial)
+    U0 = float(total_energy(model, athermal_equilibrium(model)[None])[0])
+    o = s["observables"]["energy"]
+    excess, se, harmonic = o["mean"] - U0, o["sem"], 0.5 * n_slow * KT
+    assert se < 0.01 * harmonic, f"SE {se:.3g} kT"
+    assert abs(excess - harmonic) < 3 * se, (
+        f"<U> - U_0 = {excess:.2f} +/- {se:.2f} kT against n_slow kT / 2 = {harmonic:.1f} kT"
+    )

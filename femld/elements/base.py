@@ -182,14 +182,24 @@ class ElementBatch(ABC):
         """Element-averaged axial (membrane) strain, shape (..., n_el)."""
 
     # -- stretching coordinates (the exact sampler's stiff-shell projection) ---------------------
+    #: the type implements :meth:`axial_strain_gradient` and :meth:`axial_strain_hessian`
+    stretch_methods: ClassVar[bool] = False
+
     @property
     def stretch_coordinates(self) -> bool:
         r"""True when the stretching energy is exactly ``EA l0 eps^2 / 2`` in the element-averaged
-        strain :meth:`axial_strain` and the type gives :meth:`axial_strain_gradient` and
-        :meth:`axial_geometric_stiffness`: the ``metropolis`` sampler can then project its
-        proposals onto the stiff shells ``eps ~ 0`` (:mod:`femld.stiff`).  A type that does not
-        (the default) is sampled with the linearised proposal alone."""
-        return False
+        strain :meth:`axial_strain` (``EA`` given, ``membrane: averaged``) and the type gives its
+        gradient and Hessian (:attr:`stretch_methods`): the ``metropolis`` sampler can then
+        project its proposals onto the stiff shells (:mod:`femld.stiff`).  Elsewhere (the default
+        of a plugin type) the linearised proposal alone is used."""
+        return self.stretch_methods and self.EA is not None and self.membrane == "averaged"
+
+    def _require_stretch(self) -> None:
+        if not self.stretch_coordinates:
+            raise NotImplementedError(
+                f"element {self.name!r}: stretching coordinates need material.EA and the "
+                "averaged membrane strain"
+            )
 
     def axial_strain_gradient(self, xe: np.ndarray) -> np.ndarray:
         r""":math:`\partial\varepsilon_e / \partial x_e` of :meth:`axial_strain` in the global

@@ -178,6 +178,8 @@ class Beam2D(ElementBatch):
     translation_dofs: ClassVar[tuple[int, ...]] = (0, 1)
     rotation_dofs: ClassVar[tuple[int, ...]] = (2,)
     option_names: ClassVar[tuple[str, ...]] = ("membrane", "frame")
+    #: both frames give the strain's gradient and Hessian (the projected proposal's shells)
+    stretch_methods: ClassVar[bool] = True
 
     def __init__(self, X1, X2, EI, EA, options=None, material=None):
         super().__init__(X1, X2, EI, EA, options, material)
@@ -407,19 +409,6 @@ class Beam2D(ElementBatch):
         d, du = self._strain_parts(xl)
         Gd = np.einsum("eij,...ej->...ei", self._h["geom"], d)
         return du + 0.5 * np.einsum("...ei,...ei->...e", d, Gd) / self.length
-
-    @property
-    def stretch_coordinates(self) -> bool:
-        """The averaged membrane strain (both frames) carries the stretching energy
-        ``EA l0 eps^2 / 2`` exactly; ``membrane: full`` integrates it pointwise."""
-        return self.EA is not None and self.membrane == "averaged"
-
-    def _require_stretch(self) -> None:
-        if not self.stretch_coordinates:
-            raise NotImplementedError(
-                f"element {self.name!r}: stretching coordinates need material.EA and the "
-                "averaged membrane strain"
-            )
 
     def axial_strain_gradient(self, xe: np.ndarray) -> np.ndarray:
         self._require_stretch()
