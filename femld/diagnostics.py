@@ -50,6 +50,8 @@ def _rhat(x: np.ndarray) -> float:
     n = x.shape[1]
     between = n * np.var(x.mean(axis=1), ddof=1)
     within = np.mean(np.var(x, axis=1, ddof=1))
+    if not within > 0:  # every chain constant, not all equal: stuck where each one started
+        return float("inf")
     return float(np.sqrt((between / within + n - 1) / n))
 
 
@@ -121,8 +123,12 @@ def ess_bulk(x: np.ndarray) -> float:
 
 def chain_diagnostics(x: np.ndarray) -> dict[str, float | None]:
     """``{"rhat": ..., "ess": ...}`` of chains ``x`` (n_draws, n_chains) for the summary (None
-    where undefined)."""
-    r, e = rhat(x), ess_bulk(x)
+    where undefined; chains each constant at a different value, stuck where they started, have
+    no R-hat and an ESS of 0)."""
+    r = rhat(x)
+    if r == np.inf:  # chains that never moved: no independent sample among them
+        return {"rhat": None, "ess": 0.0}
+    e = ess_bulk(x)
     return {
         "rhat": None if not np.isfinite(r) else r,
         "ess": None if not np.isfinite(e) else e,
