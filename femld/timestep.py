@@ -52,32 +52,48 @@ class TimeScales:
         return 2.0 / self.lambda_max
 
 
-def linearised_pencil(model):
+def linearised_pencil(model, stress_free: bool = False):
     """``(K, C)`` of the dynamics linearised at the initial, axially equilibrated state.
 
     Linear models: the reduced ``K`` and ``C``.  Extensible models with drag-free axial DOFs:
     the Schur complement of the tangent on the DOFs with drag (the axial ones condensed out,
-    as the fast-axial scheme does) and the friction on those DOFs.
+    as the fast-axial scheme does) and the friction on those DOFs.  ``stress_free``: the linear
+    stiffness of the reference instead (no prestress), for a model whose initial state is
+    unstable (a filament pushed in far beyond its Euler strain has no positive rate there).
     """
-    from .assembly import ForceEvaluator, effective_hessian, tangent_stiffness
+    from .assembly import ForceEvaluator, _block_diag, effective_hessian, tangent_stiffness
 
     n = model.n_red
     C = model.C.toarray()
     if model.linear:
         return model.K.toarray(), C
     fast = model.fast_axial
+    slow = np.setdiff1d(np.arange(n), fast)
+    if stress_free:
+        el, G = model.elements, model.element_gather
+        K = (G.T @ _block_diag(el.bending_stiffness() + el.axial_stiffness()) @ G).toarray()
+        if len(fast):
+            X = np.linalg.solve(K[np.ix_(fast, fast)], K[np.ix_(fast, slow)])
+            K = K[np.ix_(slow, slow)] - K[np.ix_(slow, fast)] @ X
+        return K, C[np.ix_(slow, slow)]
     q0 = np.zeros((1, n))
     if len(fast):  # U is quadratic in the axial DOFs at the reference: one solve equilibrates
         Kff = tangent_stiffness(model, q0[0]).toarray()[np.ix_(fast, fast)]
         q0[:, fast] += np.linalg.solve(Kff, ForceEvaluator(model).residual(q0)[:, fast].T).T
-    slow = np.setdiff1d(np.arange(n), fast)
     return effective_hessian(model, q0[0])[0], C[np.ix_(slow, slow)]
 
 
 def time_scales(model) -> TimeScales:
-    """Extreme rates of ``K v = lambda C v`` (dense; for models up to a few thousand DOFs)."""
+    """Extreme rates of ``K v = lambda C v`` (dense; for models up to a few thousand DOFs).
+
+    Where the initial state is so far compressed that no rate is positive there, the rates are
+    those of the stress-free reference (:func:`linearised_pencil` with ``stress_free``): the
+    bending time scales that a sampler's step is measured in."""
     K, C = linearised_pencil(model)
     lam = sla.eigh(K, C, eigvals_only=True)
+    if not np.any(lam > 0):
+        K, C = linearised_pencil(model, stress_free=True)
+        lam = sla.eigh(K, C, eigvals_only=True)
     pos = lam[lam > 0]
     lmin = float(pos.min()) if len(pos) else float("nan")
     return TimeScales(tau_1=1.0 / lmin, lambda_min=lmin, lambda_max=float(lam.max()))

@@ -365,6 +365,17 @@ def test_a_taut_filament_starts_near_its_tension():
     assert np.all(np.abs(f - theory(1e9, 3 * eps_c0(1e9), 2)) < 5 * width), f / F_C
 
 
+def test_validate_describes_the_stiff_filament():
+    """Pushed in 1000 Euler strains, the straight reference has no positive rate: the time
+    scales are those of the stress-free reference (tau_1 of the bending), and validate names
+    the projected proposal and its shell ratio."""
+    lines = femld.api.validate_scene(stiff_scene(1e9, 1e-3))
+    text = "\n".join(lines)
+    tau = next(ln for ln in lines if ln.startswith("time scales"))
+    assert float(tau.split("tau_1 = ")[1].split()[0]) == pytest.approx(TAU1, rel=1e-3), tau
+    assert "proposal: projected onto 1 stretching shell(s) (shell ratio" in text, text
+
+
 # -- bad input ------------------------------------------------------------------------------------
 def test_projected_proposal_without_stretching_is_refused():
     d = stiff_scene(1e9, 1e-3).model_dump()

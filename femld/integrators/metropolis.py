@@ -308,7 +308,7 @@ class Metropolis(Integrator):
         )
         if self.proposal == "projected":
             lines.append(
-                f"proposal: projected onto {self._stretch.m} stretching shells (shell ratio "
+                f"proposal: projected onto {self._stretch.m} stretching shell(s) (shell ratio "
                 f"{self.shell_ratio:.3g}: the linearised step would leave them by that many "
                 "thermal widths)"
             )
