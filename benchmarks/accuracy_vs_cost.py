@@ -729,6 +729,8 @@ def _d_row(label, n, dt_tau, dt, B, res, wall, key, value, ref, sem):
     bias = value / ref - 1.0
     sem_rel = sem / abs(ref)
     t1, note = time_to_target(wall, sem_rel, bias, sem_rel)
+    if res.summary.get("acceptance", 1.0) < 0.05:  # the members sit at their start draws
+        t1, note = np.inf, "not reachable (chain stuck)"
     row = {
         "part": "D",
         "label": label,
@@ -774,7 +776,9 @@ def part_d(quick: bool) -> list[dict]:
             res = femld.run_scene(sc)
             wall = time.perf_counter() - t0
             o = res.summary["observables"]["axial_force:zv"]
-            label = f"EA L/kT={EA:.0e} {res.summary['proposal']}"
+            label = f"EA L/kT={EA:.0e} " + (
+                prop if prop == "linear" else f"auto:{res.summary['proposal']}"
+            )
             rows.append(
                 _d_row(
                     label,
@@ -812,7 +816,7 @@ def part_d(quick: bool) -> list[dict]:
         res = femld.run_scene(sc, model=model)
         wall = time.perf_counter() - t0
         o = res.summary["observables"]["energy"]
-        label = f"1.2um network {res.summary['proposal']}"
+        label = "1.2um network " + (prop if prop == "linear" else f"auto:{res.summary['proposal']}")
         rows.append(
             _d_row(label, 139, np.nan, dt, B, res, wall, "energy", o["mean"], harmonic, o["sem"])
         )
