@@ -3,8 +3,9 @@
 Reduced units: lengths in the mesh size ``L``, energies in ``kT``, ``xi = 1``.  The network is
 ``femld.networks.paper.paper_network``: a ``3L x 3L`` Mikado network of 20 filaments of
 length ``2.5 L``, co-rotational beams of size <= 0.3 L, 139 elements.  Thermal levels run
-``t* = 8`` (as in the paper) with 4 ensemble members and the implicit integrator; the step
-count is the accuracy knob (``--quick`` and ``--smoke`` use fewer steps and strain levels).
+``t* = 8`` (as in the paper) with 4 ensemble members and the exact sampler (``metropolis`` at
+the paper's dt, :func:`~femld.networks.paper.paper_scene`); the step count sets the run length
+(``--quick`` and ``--smoke`` use fewer steps and strain levels).
 """
 
 from __future__ import annotations

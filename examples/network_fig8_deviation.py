@@ -3,22 +3,27 @@
 Six random networks drawn with the parameters of Fig. 5 (seeds 1-6; the first is drawn
 again when a seed gives no load path) are sheared from gamma = 1e-4 to 0.5.  Plotted:
 ``tau / tau_0`` with ``tau_0 = G0 gamma`` against ``tau / G0``, athermal (lines) and thermal
-(markers, t* = 8, 4 runs).  Curves of different networks collapse: the deviation is a
-function of ``tau / G0``.
+(markers: the zero-variance estimate of the exact sampler, ``metropolis`` at the paper's dt,
+t* = 8, 4 runs, 1 SE).  Curves of different networks collapse: the deviation is a function of
+``tau / G0``.  Each network's table goes to ``<out>.seed<k>.json`` (``--replot`` re-draws the
+figure from them).
 
 Usage::
 
-    python examples/network_fig8_deviation.py [--quick | --smoke]
+    python examples/network_fig8_deviation.py [--quick | --smoke | --replot]
 """
 
 from __future__ import annotations
 
+import json
 import time
+from pathlib import Path
 
+import numpy as np
 from network_common import mode_parser, paper_network, paper_scene, save_figure, settings
 
 from femld.networks import network_stats
-from femld.networks.shear import regime_transitions, strain_sweep
+from femld.networks.shear import ShearTable, regime_transitions, strain_sweep
 
 
 def networks(count: int):
@@ -34,7 +39,9 @@ def networks(count: int):
 
 
 def main(argv=None):
-    args = mode_parser(__doc__, "figures/network_fig8.png").parse_args(argv)
+    ap = mode_parser(__doc__, "figures/network_fig8.png")
+    ap.add_argument("--replot", action="store_true", help="re-plot the tables of <out>.*.json")
+    args = ap.parse_args(argv)
     import matplotlib
 
     matplotlib.use("Agg")
@@ -42,13 +49,21 @@ def main(argv=None):
 
     cfg = settings(args)
     count = 2 if args.smoke else (5 if args.quick else 6)
+    out = Path(args.out)
+    out.parent.mkdir(parents=True, exist_ok=True)
     fig, ax = plt.subplots(figsize=(7, 5))
     t0 = time.perf_counter()
     for k, (seed, net) in enumerate(networks(count)):
-        scene = paper_scene(net, steps=cfg["steps"], ensemble=cfg["ensemble"], seed=100 * seed)
-        table = strain_sweep(scene, cfg["strains"])
+        dest = out.with_suffix(f".seed{seed}.json")
+        t1 = time.perf_counter()
+        if args.replot:
+            table = ShearTable.from_json(dest.read_text())
+        else:
+            scene = paper_scene(net, steps=cfg["steps"], ensemble=cfg["ensemble"], seed=100 * seed)
+            table = strain_sweep(scene, cfg["strains"])
         g, G0 = table.column("gamma"), table.G0
-        ath, th = table.column("tau_athermal"), table.column("tau")
+        ath = table.column("tau_athermal")
+        th, sem = table.best()  # the zero-variance estimate (plain average where it has none)
         c = f"C{k}"
         ax.semilogx(
             ath / G0,
@@ -59,22 +74,42 @@ def main(argv=None):
             label=f"network {k + 1} (seed {seed}, G0 = {G0:.4g})",
         )
         pos = th > 0
-        ax.semilogx(th[pos] / G0, th[pos] / (G0 * g[pos]), "o", color=c, ms=3, alpha=0.7)
+        ax.errorbar(
+            th[pos] / G0,
+            th[pos] / (G0 * g[pos]),
+            yerr=sem[pos] / (G0 * g[pos]),
+            fmt="o",
+            color=c,
+            ms=3,
+            alpha=0.7,
+            capsize=1.5,
+            lw=0.8,
+        )
         tr = regime_transitions(table)
         st = network_stats(net)
+        acc = np.nanmean(table.column("acceptance"))
         print(
             f"network {k + 1} (seed {seed}): {st.n_elements} elements, G0 = {G0:.6g}, "
-            f"transitions tau/G0: I->II {tr['I_II']:.3g}, II->III {tr['II_III']:.3g}"
+            f"acceptance {acc:.2f}, transitions tau/G0: I->II {tr['I_II']:.3g}, "
+            f"II->III {tr['II_III']:.3g} ({time.perf_counter() - t1:.1f} s)"
         )
+        if not args.replot:
+            data = json.loads(table.to_json())
+            data["transitions"] = tr
+            data["wall_s"] = time.perf_counter() - t1
+            dest.write_text(json.dumps(data, indent=2))
     ax.axhline(1.0, color="k", ls=":", lw=1)
     ax.set_xlabel("tau / G0")
     ax.set_ylabel("tau / tau_0  (tau_0 = G0 gamma)")
     ax.set_yscale("log")
-    ax.set_title("deviation from linear response (lines: athermal, dots: thermal)", fontsize=9)
+    ax.set_title(
+        "deviation from linear response (lines: athermal; markers: thermal, exact sampler, 1 SE)",
+        fontsize=9,
+    )
     ax.legend(fontsize=7)
-    out = save_figure(fig, args.out)
+    path = save_figure(fig, str(out))
     print(f"{count} networks in {time.perf_counter() - t0:.1f} s")
-    print(f"figure written to {out}")
+    print(f"figure written to {path}")
 
 
 if __name__ == "__main__":

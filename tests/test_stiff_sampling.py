@@ -460,10 +460,18 @@ def test_a_mixed_chain_is_not_flagged():
 @pytest.mark.validate
 def test_the_1p2um_paper_network_mixes_at_the_paper_dt_at_equipartition():
     """The Fig. 7b material (EI/(kT L) = 10, EA L/kT = 1e7) at gamma = 1e-3 and the paper's dt
-    (2.05e-5, where the linearised proposal accepted nothing): acceptance >= 0.3, and <U> - U_0
-    within 3 SE of the harmonic n_slow kT / 2 (SE below 1 % of it), U_0 the athermal energy."""
-    from femld.assembly import total_energy
+    (2.05e-5, where the linearised proposal accepted nothing): acceptance >= 0.3, and the
+    generalised equipartition theorem, exact for the nonlinear model on every mode,
+
+        < (s - s_0) . grad U_eff(s) > = n_slow kT        (integration by parts of pi(s)),
+
+    within 3 SE of the members' averages (SE below 1 % of it), from the shell start on; s_0 is
+    the athermal state and grad U_eff the slow residual with the drag-free DOFs at equilibrium
+    (envelope theorem).  The energy <U> - U_0 sits 0.5 % below its harmonic n_slow kT / 2: that
+    is the model's anharmonicity, which the energy alone cannot tell from a sampler's bias."""
+    from femld.assembly import internal_force
     from femld.networks.paper import paper_network, paper_scene
+    from femld.reporters.base import MemoryReporter
     from femld.start import athermal_equilibrium
 
     net = paper_network(seed=3, material="ATP-1.2um")
@@ -471,17 +479,25 @@ def test_the_1p2um_paper_network_mixes_at_the_paper_dt_at_equipartition():
     base = paper_scene(net, steps=400, ensemble=8, seed=4)
     d = base.model_dump()
     dt = base.integrator.dt
-    d["run"].update(t_end=1600 * dt, burn_in=400 * dt, sample_every=2)
+    n_steps = 1200
+    d["run"].update(t_end=n_steps * dt, burn_in=0.0, sample_every=2)
     d["observe"] = ["energy"]
     sc = femld.Scene.model_validate(d)
     model = sc.compile()
-    s = femld.run_scene(sc, model=model).summary
+    mem = MemoryReporter(every=2)
+    s = femld.run_scene(sc, model=model, reporters=[mem]).summary
     assert s["proposal"] == "projected" and s["acceptance"] >= 0.3, s["acceptance"]
-    n_slow = model.n_red - len(model.fast_axial)
-    U0 = float(total_energy(model, athermal_equilibrium(model)[None])[0])
-    o = s["observables"]["energy"]
-    excess, se, harmonic = o["mean"] - U0, o["sem"], 0.5 * n_slow * KT
-    assert se < 0.01 * harmonic, f"SE {se:.3g} kT"
-    assert abs(excess - harmonic) < 3 * se, (
-        f"<U> - U_0 = {excess:.2f} +/- {se:.2f} kT against n_slow kT / 2 = {harmonic:.1f} kT"
+    slow = np.setdiff1d(np.arange(model.n_red), model.fast_axial)
+    q0 = athermal_equilibrium(model)
+    q = mem.q  # (n, B, n_red)
+    g = internal_force(model, q) - model.f  # grad of U - f.x in reduced coordinates
+    gf = np.abs(g[..., model.fast_axial]).max()
+    assert gf < 1e-6 * np.abs(g[..., slow]).max(), f"drag-free DOFs off equilibrium: {gf:.3g}"
+    virial = np.einsum("nbi,nbi->nb", (q - q0)[..., slow], g[..., slow])
+    member = virial.mean(axis=0) / model.bath.kT
+    mean, se, n_slow = member.mean(), member.std(ddof=1) / np.sqrt(len(member)), len(slow)
+    assert se < 0.01 * n_slow, f"SE {se:.3g} kT against n_slow = {n_slow}: too wide to test"
+    assert abs(mean - n_slow) < 3 * se, (
+        f"<(s - s0) . grad U> = {mean:.2f} +/- {se:.2f} kT against n_slow kT = {n_slow} kT "
+        "(3 SE of the members' averages)"
     )
