@@ -15,7 +15,8 @@ from . import (
 )
 from ._version import __version__
 from .api import build_integrator, run_scene, solve_scene  # noqa: E402
-from .model import Model, ModelError  # noqa: E402
+from .errors import ModelError, SceneError  # noqa: E402
+from .model import Model  # noqa: E402
 from .scene import (  # noqa: E402
     Clamp,
     DistributedLoad,
@@ -29,7 +30,6 @@ from .scene import (  # noqa: E402
     Prescribed,
     RunSpec,
     Scene,
-    SceneError,
     ThermalBath,
 )
 from .simulation import NonFiniteError, Result, Simulation  # noqa: E402

@@ -9,7 +9,7 @@ import numpy as np
 
 from . import registry
 from ._version import __version__
-from .model import ModelError
+from .errors import ModelError
 from .observables import compile_observables, evaluate
 from .scene import IntegratorSpec, RunSpec, Scene
 

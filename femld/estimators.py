@@ -36,8 +36,8 @@ import scipy.sparse as sp
 import scipy.sparse.linalg as spla
 
 from .assembly import ForceEvaluator, tangent_stiffness
+from .errors import ModelError
 from .linalg import sparse_lu
-from .model import ModelError
 
 __all__ = [
     "AthermalExpansion",

@@ -88,8 +88,8 @@ from dataclasses import dataclass
 import numpy as np
 
 from . import registry
+from .errors import ModelError
 from .estimators import AthermalExpansion, ZeroVariance
-from .model import ModelError
 
 __all__ = [
     "Observable",

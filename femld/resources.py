@@ -27,7 +27,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .model import ModelError
+from .errors import ModelError
 
 __all__ = ["MemoryEstimate", "available_memory", "run_memory", "check_run_memory", "fmt_bytes"]
 

@@ -28,7 +28,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from .model import ModelError
+from .errors import ModelError
 
 __all__ = ["athermal_equilibrium", "equilibrium_start", "initial_states", "DENSE_MAX_DOFS"]
 

@@ -1,5 +1,6 @@
 """The layering of the package: the import graph of femld (module- and function-level imports,
-relative ones resolved) has no cycle, and no library module imports the command line."""
+relative ones resolved) has no cycle, no library module imports the command line, the error
+types come from ``femld.errors``, and long functions are the listed few."""
 
 from __future__ import annotations
 
@@ -97,7 +98,7 @@ def test_graph_sees_the_package():
     g = import_graph()
     assert "femld.cli" in g and "femld.errors" in g and "femld.recording.replay" in g
     assert "femld.scene" in g["femld.model"]  # relative imports are resolved
-    assert "femld.registry" in g["femld.model"]  # `from . import registry` is the module
+    assert "femld.registry" in g["femld.compile"]  # `from . import registry` is the module
 
 
 def test_import_graph_is_acyclic():
@@ -125,3 +126,77 @@ def test_errors_is_the_bottom_layer():
 
 def test_cycle_finder_finds_a_cycle():
     assert _cycles({"a": {"b"}, "b": {"a"}, "c": set()}) == [["a", "b"]]
+
+
+ERROR_TYPES = {"SceneError", "ModelError", "StabilityError", "ConvergenceError"}
+
+
+def test_error_types_are_imported_from_errors():
+    """A module that raises or catches femld's error types imports them from the bottom layer,
+    never through the module that re-exports them (``femld.model.ModelError``), so that it does
+    not depend on the model, the scene or the integrators for an exception class."""
+    offenders = []
+    for p in ROOT.rglob("*.py"):
+        for node in ast.parse(p.read_text(), str(p)).body:
+            if not isinstance(node, ast.ImportFrom):
+                continue
+            target = node.module or ""
+            if not (node.level or target.split(".")[0] == "femld") or target.endswith("errors"):
+                continue
+            names = {a.name for a in node.names} & ERROR_TYPES
+            if names:
+                offenders.append(
+                    f"{p.relative_to(ROOT)}:{node.lineno} {sorted(names)} from {target}"
+                )
+    assert not offenders, "error types imported past femld.errors: " + "; ".join(offenders)
+
+
+#: functions longer than ``MAX_LINES``, each with the reason it is one function
+LONG_FUNCTIONS = {
+    ("networks/rheology.py", "oscillatory_moduli"): "the drive, the fit and the table of one "
+    "frequency sweep, with its own step loop",
+    ("networks/shear.py", "strain_sweep"): "the continuation in gamma, athermal and thermal, "
+    "with per-level bookkeeping of the table",
+    ("networks/mikado.py", "mikado"): "the box generator: keyword validation with one message "
+    "per option, then the lines-to-spec pipeline",
+    ("networks/draw.py", "draw_network"): "one figure: network, supports, plate, legend",
+    ("networks/random3d.py", "draw_network_3d"): "one figure: projected network and legend",
+    ("networks/random3d.py", "_network"): "the 3D lines-to-spec pipeline (contacts, graph, "
+    "prune, spec)",
+    ("networks/random3d.py", "random_network_3d"): "keyword validation with one message per "
+    "option, then the draw",
+}
+MAX_LINES = 120
+
+
+def _function_lengths() -> dict[tuple[str, str], int]:
+    out = {}
+    for p in ROOT.rglob("*.py"):
+        for node in ast.walk(ast.parse(p.read_text(), str(p))):
+            if isinstance(node, (ast.FunctionDef, ast.AsyncFunctionDef)):
+                key = (p.relative_to(ROOT).as_posix(), node.name)
+                out[key] = max(out.get(key, 0), node.end_lineno - node.lineno + 1)
+    return out
+
+
+def test_no_function_is_longer_than_the_limit_unless_listed():
+    lengths = _function_lengths()
+    long = {k: n for k, n in lengths.items() if n > MAX_LINES and k not in LONG_FUNCTIONS}
+    assert not long, (
+        f"functions over {MAX_LINES} lines (split them or list them with a reason): {long}"
+    )
+    gone = [k for k in LONG_FUNCTIONS if lengths.get(k, 0) <= MAX_LINES]
+    assert not gone, (
+        f"listed as long but now within {MAX_LINES} lines (drop them from the list): {gone}"
+    )
+
+
+def test_model_compilation_is_staged():
+    """``Model.from_spec`` is a few lines over the named stages of ``femld.compile``, each
+    short."""
+    lengths = _function_lengths()
+    assert lengths[("model.py", "from_spec")] <= 15
+    from femld.compile import STAGES
+
+    for stage in STAGES:
+        assert lengths[("compile.py", stage.__name__)] <= 60, stage.__name__

@@ -30,7 +30,8 @@ from pathlib import Path
 
 import numpy as np
 
-from ..scene import Scene, SceneError
+from ..errors import SceneError
+from ..scene import Scene
 
 __all__ = ["add_network_commands", "parse_strains"]
 

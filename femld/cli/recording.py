@@ -20,7 +20,7 @@ import subprocess
 import sys
 from pathlib import Path
 
-from ..scene import SceneError
+from ..errors import SceneError
 from .common import _interrupted, _print_obs, _write_summary, check_output_path
 
 __all__ = [

@@ -18,7 +18,8 @@ from __future__ import annotations
 import sys
 from pathlib import Path
 
-from ..scene import Scene, SceneError
+from ..errors import SceneError
+from ..scene import Scene
 
 __all__ = ["add_rheology_command", "cmd_rheology"]
 

@@ -5,7 +5,8 @@ from __future__ import annotations
 import sys
 from pathlib import Path
 
-from ..scene import Scene, SceneError
+from ..errors import SceneError
+from ..scene import Scene
 from .common import _interrupted, _load, _print_obs, _warn, _write_summary
 from .recording import add_run_options, recording_reporters, run_recorded
 

@@ -48,10 +48,11 @@ import scipy.linalg as sla
 import scipy.sparse.linalg as spla
 
 from .. import registry
+from ..errors import ModelError
 from ..linalg import sparse_lu
-from ..model import ModelError
 from ..noise import noise_generator
-from .base import Integrator, StabilityError, State, advance_linear_chain
+from .base import Integrator, State, advance_linear_chain
+from .errors import StabilityError
 
 __all__ = ["EulerMaruyama", "explicit_stability_limit"]
 

@@ -19,7 +19,7 @@ from __future__ import annotations
 from typing import ClassVar
 
 from .. import registry
-from ..model import ModelError
+from ..errors import ModelError
 from .euler_maruyama import EulerMaruyama
 
 __all__ = ["FiniteAxialDrag"]

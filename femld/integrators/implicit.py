@@ -75,9 +75,8 @@ import scipy.linalg as sla
 import scipy.sparse as sp
 
 from .. import registry
-from ..errors import ConvergenceError
+from ..errors import ConvergenceError, ModelError
 from ..linalg import sparse_lu, sparse_solve
-from ..model import ModelError
 from ..noise import element_factor_generator, noise_generator
 from .base import Integrator, State, advance_linear_chain
 

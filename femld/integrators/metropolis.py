@@ -95,8 +95,8 @@ import scipy.linalg as sla
 import scipy.sparse as sp
 
 from .. import registry
+from ..errors import ModelError
 from ..linalg import sparse_lu
-from ..model import ModelError
 from ..noise import noise_generator
 from .base import Integrator, State
 

@@ -14,7 +14,7 @@ from typing import Any
 
 import numpy as np
 
-from ..model import mesh_nodes
+from ..compile import mesh_nodes
 from ..scene import ModelSpec
 
 __all__ = ["draw_network", "node_layout"]

@@ -26,8 +26,9 @@ from collections.abc import Sequence
 import numpy as np
 
 from ..assembly import _block_diag
+from ..errors import ModelError
 from ..linalg import sparse_lu
-from ..model import Model, ModelError
+from ..model import Model
 
 __all__ = ["strain_direction", "periodic_modulus", "linear_spectrum", "affine_modulus"]
 

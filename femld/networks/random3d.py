@@ -102,7 +102,7 @@ from typing import Any
 
 import numpy as np
 
-from ..model import mesh_nodes
+from ..compile import mesh_nodes
 from ..scene import (
     Filament,
     Material,

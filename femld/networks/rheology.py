@@ -49,10 +49,10 @@ import numpy as np
 
 from ..api import build_integrator
 from ..assembly import FastEquilibrium, _block_diag
-from ..errors import ConvergenceError
+from ..errors import ConvergenceError, ModelError
 from ..integrators.base import State
 from ..linalg import sparse_solve
-from ..model import Model, ModelError
+from ..model import Model
 from ..scene import IntegratorSpec, Scene
 from ..simulation import physical_bounds
 from ..start import initial_states

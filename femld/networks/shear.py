@@ -41,9 +41,10 @@ from typing import Any
 import numpy as np
 
 from .. import registry
+from ..errors import ModelError
 from ..estimators import AthermalExpansion, ZeroVariance
 from ..linalg import sparse_lu
-from ..model import Model, ModelError
+from ..model import Model
 from ..observables import BoundObservable, nonaffinity, plate_force, stress_tensor
 from ..reporters.base import Reporter
 from ..scene import ModelSpec, Scene, SimpleShear

@@ -35,9 +35,9 @@ from typing import Any
 import numpy as np
 
 from .._version import __version__
+from ..errors import SceneError
 from ..integrators.base import State
 from ..reporters.base import Reporter, Snapshot
-from ..scene import SceneError
 from .format import check_compatible
 
 __all__ = [

@@ -51,7 +51,8 @@ from pathlib import Path
 
 import numpy as np
 
-from ..scene import IntegratorSpec, ObservableSpec, Scene, SceneError
+from ..errors import SceneError
+from ..scene import IntegratorSpec, ObservableSpec, Scene
 from .base import Reporter, Snapshot
 
 __all__ = [

@@ -26,7 +26,7 @@ from abc import ABC, abstractmethod
 from collections.abc import Callable, Iterable, Iterator
 from typing import Any
 
-from ..scene import SceneError
+from ..errors import SceneError
 
 __all__ = ["Backend", "InProcess", "ProcessPool", "DaskBackend", "make_backend"]
 

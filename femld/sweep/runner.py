@@ -33,7 +33,7 @@ from typing import Any
 import numpy as np
 
 from .._version import __version__
-from ..scene import SceneError
+from ..errors import SceneError
 from .backends import Backend, make_backend
 from .spec import Point, Sweep, TaskPlan, load_spec, plan_tasks
 

@@ -51,7 +51,8 @@ from typing import Any, Literal
 
 from pydantic import BaseModel, ConfigDict, Field, PositiveInt, ValidationError
 
-from ..scene import Scene, SceneError, load_yaml
+from ..errors import SceneError
+from ..scene import Scene, load_yaml
 
 __all__ = [
     "FOLD_MAX_WIDTH",

@@ -53,7 +53,8 @@ from pathlib import Path
 
 import numpy as np
 
-from ..model import Model, ModelError
+from ..errors import ModelError
+from ..model import Model
 from ..scene import ModelSpec
 
 __all__ = [
