@@ -75,13 +75,21 @@ def build_simulation(
     integrator=None,
     run: RunSpec | None = None,
     observe=None,
+    start=None,
+    start_label: str | None = None,
+    rng=None,
+    extra_observables=(),
 ):
     """The run set-up every path shares: compile (unless ``model`` is given), build the
     integrator (unless ``integrator`` is given) and return the :class:`femld.simulation.
     Simulation` of the scene's ``run`` (or ``run``) sampling the scene's ``observe`` (or
     ``observe``).  ``femld run``, :func:`run_scene`, checkpoint resume, replay re-simulation,
     the sweep runner and the shear protocol's thermal levels all start here, so that they start
-    from the same state and step the same way."""
+    from the same state and step the same way.
+
+    ``start`` (B, n_red) replaces the start ``run.start`` asks for (``start_label`` is what the
+    summary calls it, default "given state"), ``rng`` the random stream ``run.seed`` gives, and
+    ``extra_observables`` (bound observables) are sampled besides ``observe``."""
     from .simulation import Simulation
 
     model = scene.compile() if model is None else model
@@ -89,7 +97,18 @@ def build_simulation(
         integrator = build_integrator(model, _require(scene, "integrator"))
     run = _require(scene, "run") if run is None else run
     observe = scene.observe if observe is None else observe
-    return Simulation(model, integrator, run, observe, progress=progress, reporters=reporters)
+    return Simulation(
+        model,
+        integrator,
+        run,
+        observe,
+        progress=progress,
+        reporters=reporters,
+        start=start,
+        start_label=start_label,
+        rng=rng,
+        extra_observables=extra_observables,
+    )
 
 
 def run_scene(scene: Scene, progress: bool = False, model=None, reporters=()):

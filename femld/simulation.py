@@ -218,7 +218,9 @@ def time_scale_warnings(model, run: RunSpec, tau_1: float | None, min_tau: float
     ``tau_1``: ``run.t_end < min_tau tau_1``, and a reference start with ``burn_in < tau_1``."""
     if tau_1 is None or model.bath is None:
         return []
-    start = run.start or "equilibrium"
+    from .start import default_start
+
+    start = default_start(model, run)
     out = []
     where = f"the slowest relaxation time tau_1 = {tau_1:.3g}"
     if run.t_end < min_tau * tau_1:
@@ -301,13 +303,20 @@ class Simulation:
         observe=(),
         progress=False,
         reporters=(),
+        *,
+        start=None,
+        start_label: str | None = None,
+        rng=None,
+        extra_observables=(),
     ):
+        from .start import default_start
+
         self.model = model
         self.reporters = list(reporters)
         self.integrator = integrator
         self.run_spec = run
         specs = [ObservableSpec(name=o) if isinstance(o, str) else o for o in observe]
-        self.observables = compile_observables(model, specs)
+        self.observables = compile_observables(model, specs) + list(extra_observables)
         #: one-line cautions about this run's results (also in ``summary["warnings"]``)
         self.warnings: list[str] = []
         if any(b.control is not None for b in self.observables):
@@ -318,8 +327,16 @@ class Simulation:
                 self.warnings.append(w)
         self.progress = progress
         self.n_steps = max(1, int(round(run.t_end / integrator.dt)))
-        #: how the run starts (``summary["start"]``): run.start or its default
-        self.start = run.start or ("equilibrium" if model.bath is not None else "reference")
+        #: the members' starting states (B, n_red), or None for what ``run.start`` asks for
+        self._q0 = None if start is None else np.asarray(start, float)
+        #: the state's random stream, or None for the one ``run.seed`` gives
+        self._rng = rng
+        #: how the run starts (``summary["start"]``): ``start_label``, else run.start or its
+        #: default (:func:`femld.start.default_start`), "given state" for an explicit start
+        if start_label is not None:
+            self.start = start_label
+        else:
+            self.start = "given state" if start is not None else default_start(model, run)
         from .resources import check_run_memory
 
         check_run_memory(model, integrator, run, len(self.observables))
@@ -343,16 +360,19 @@ class Simulation:
         after = "" if used == n else f", {used} of them after run.burn_in (the averages use those)"
         return f"samples recorded before that: {n} kept{after}"
 
-    def initial_state(self, q0=None) -> State:
-        """State at ``t = 0``: ``q0`` when given, else what ``run.start`` asks for
-        (:func:`femld.start.initial_states`: an equilibrium draw by default with a bath)."""
+    def initial_state(self) -> State:
+        """State at ``t = 0``, without side effects: the ``start`` the Simulation was built
+        with, else what ``run.start`` asks for (:func:`femld.start.initial_states`: an
+        equilibrium draw by default with a bath), with the ``rng`` it was built with."""
+        q0 = self._q0
         if q0 is None:
             from .start import initial_states
 
             q0 = initial_states(self.model, self.run_spec)
-        else:
-            self.start = "given state"
-        return State.initial(self.model, self.run_spec.ensemble, self.run_spec.seed, q0)
+        state = State.initial(self.model, self.run_spec.ensemble, self.run_spec.seed, q0)
+        if self._rng is not None:
+            state.rng = self._rng
+        return state
 
     def run(self, state: State | None = None) -> Result:
         """Run to ``t_end`` from ``state`` (default: :meth:`Model.initial_q`, ``t = 0``)."""

@@ -147,10 +147,17 @@ def _onto_shells(model, q, q0, S, F, X, rng) -> np.ndarray:
     return project_onto_shells(model, sc, q, target, q0)[0]
 
 
+def default_start(model, run) -> str:
+    """The start a run uses: ``run.start``, or by default an equilibrium draw when the model
+    has a bath and the reference state (:meth:`Model.initial_q`) without one.  The one place
+    this policy is written (the Simulation, the sweep runner and the shear protocol ask it)."""
+    start = getattr(run, "start", None)
+    return start or ("equilibrium" if model.bath is not None else "reference")
+
+
 def initial_states(model, run, q0=None) -> np.ndarray | None:
     """States (B, n_red) that ``run.start`` asks for, or None for :meth:`Model.initial_q`."""
-    start = getattr(run, "start", None) or ("equilibrium" if model.bath is not None else None)
-    if start != "equilibrium":
+    if default_start(model, run) != "equilibrium":
         return None
     seq = np.random.SeedSequence(run.seed).spawn(1)[0]
     rng = np.random.Generator(np.random.PCG64(seq))

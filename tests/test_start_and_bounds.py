@@ -177,3 +177,35 @@ def test_laplace_start_draws_the_long_modes_of_a_long_filament():
     assert abs(var - amp**2) < 3 * se, (
         f"lowest-mode variance {var:.4g} +- {se:.2g}, kT/lambda {amp**2:.4g}"
     )
+
+
+def test_the_start_is_resolved_once_and_initial_state_has_no_side_effect():
+    """``femld.start.default_start`` is the one start policy; ``build_simulation`` takes an
+    explicit ``start=`` (with its label), ``rng=`` and ``extra_observables=``; building the
+    initial state twice gives the same state and changes nothing on the Simulation."""
+    from femld.api import build_simulation
+    from femld.observables import compile_observables
+    from femld.start import default_start
+
+    sc = _readme_linear()
+    model = sc.compile()
+    assert default_start(model, sc.run) == "equilibrium"
+    d = sc.to_dict()
+    d["model"].pop("bath")
+    d["model"]["drag"] = 1.0
+    cold = femld.Scene.model_validate(d).compile()
+    assert default_start(cold, sc.run) == "reference"
+
+    sim = build_simulation(sc, model)
+    a, b = sim.initial_state(), sim.initial_state()
+    assert sim.start == "equilibrium" and np.array_equal(a.q, b.q)
+
+    q0 = np.zeros((sc.run.ensemble, model.n_red))
+    rng = np.random.Generator(np.random.PCG64(7))
+    extra = compile_observables(model, [femld.ObservableSpec(name="end_to_end")])
+    given = build_simulation(sc, model, start=q0, rng=rng, extra_observables=extra)
+    st = given.initial_state()
+    assert given.start == "given state" and st.rng is rng and np.array_equal(st.q, q0)
+    assert [o.key for o in given.observables][-1] == extra[0].key
+    named = build_simulation(sc, model, start=q0, start_label="equilibrium")
+    assert named.start == "equilibrium"

@@ -48,11 +48,10 @@ import scipy.linalg as sla
 import scipy.sparse.linalg as spla
 
 from .. import registry
-from ..errors import ModelError
+from ..errors import ModelError, StabilityError
 from ..linalg import sparse_lu
 from ..noise import noise_generator
 from .base import Integrator, State, advance_linear_chain
-from .errors import StabilityError
 
 __all__ = ["EulerMaruyama", "explicit_stability_limit"]
 

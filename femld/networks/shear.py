@@ -295,6 +295,9 @@ def _thermal_level(scene, model, i, q_eq, start, refine, progress, extra=()):
     )
     integ = build_integrator(model, ispec)
     mean = _MeanDisplacement(level_run.sample_every, run.burn_in)
+    # run.start: equilibrium's draw, but about the sweep's continuation equilibrium: the
+    # Simulation's own Newton solve from the affine start fails at large strain
+    q0 = initial_states(model, level_run, q_eq) if start == "equilibrium" else None
     sim = build_simulation(
         scene,
         model,
@@ -303,16 +306,12 @@ def _thermal_level(scene, model, i, q_eq, start, refine, progress, extra=()):
         integrator=integ,
         run=level_run,
         observe=[_stress_key(model)],
+        start=q0,
+        start_label="equilibrium" if q0 is not None else None,
+        extra_observables=extra,
     )
-    sim.observables.extend(extra)
-    state = None
-    if start == "equilibrium":
-        # run.start: equilibrium's draw, but about the sweep's continuation equilibrium: the
-        # Simulation's own Newton solve from the affine start fails at large strain
-        state = sim.initial_state(initial_states(model, level_run, q_eq))
-        sim.start = "equilibrium"
     try:
-        res = sim.run(state)
+        res = sim.run()
     except (FloatingPointError, ConvergenceError):
         # FloatingPointError covers NonFiniteError and its BoundsError (the state left its
         # physical bounds); ConvergenceError: the fast-DOF equilibrium inside a step that has
@@ -462,7 +461,9 @@ def _resolve_start(scene: Scene, start: str | None, thermal: bool) -> str | None
     if not thermal:
         return None
     if start is None:
-        start = scene.run.start or ("equilibrium" if scene.model.bath is not None else "reference")
+        from ..start import default_start
+
+        start = default_start(scene.model, scene.run)
     start = "reference" if start == "affine" else start
     if start not in ("equilibrium", "reference"):
         raise ModelError(

@@ -93,10 +93,9 @@ def _start_q(scene, model, seqs, width: int) -> np.ndarray | None:
     """The members' start, as the Simulation of ``femld run`` starts (``run.start``): None for
     :meth:`Model.initial_q`, else an equilibrium draw of ``width`` members per replica from a
     stream of that replica's own (so the draw does not depend on how replicas are folded)."""
-    from ..start import equilibrium_start
+    from ..start import default_start, equilibrium_start
 
-    start = scene.run.start or ("equilibrium" if model.bath is not None else None)
-    if start != "equilibrium":
+    if default_start(model, scene.run) != "equilibrium":
         return None
     draws = []
     for ss in seqs:
@@ -109,16 +108,22 @@ def _start_q(scene, model, seqs, width: int) -> np.ndarray | None:
 
 def _simulate(scene, model, integ, seqs, width):
     from ..api import build_simulation
+    from ..start import default_start
 
     gens = [np.random.Generator(np.random.PCG64(s)) for s in seqs]
     B = len(gens) * width
     run = scene.run.model_copy(update={"ensemble": B})
-    sim = build_simulation(scene, model, integrator=integ, run=run)
-    start = sim.start
-    state = sim.initial_state(_start_q(scene, model, seqs, width))
-    sim.start = start  # the scene's own start, drawn per replica
-    state.rng = gens[0] if len(gens) == 1 else ReplicaStreams(gens, width)
-    return sim.run(state)
+    q0 = _start_q(scene, model, seqs, width)
+    sim = build_simulation(
+        scene,
+        model,
+        integrator=integ,
+        run=run,
+        start=q0,
+        start_label=default_start(model, scene.run),  # the scene's own, drawn per replica
+        rng=gens[0] if len(gens) == 1 else ReplicaStreams(gens, width),
+    )
+    return sim.run()
 
 
 def _member_averages(res, burn_in: float) -> tuple[dict, dict, dict]:
