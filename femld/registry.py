@@ -42,6 +42,8 @@ class Registry:
         self.group = group
         self._builtins = builtins
         self._entries: dict[str, Any] = {}
+        #: entry points that failed to load: name -> "module:attr: ErrorType: message"
+        self.failed: dict[str, str] = {}
         self._loaded = False
 
     def register(self, name: str) -> Callable[[Any], Any]:
@@ -67,8 +69,8 @@ class Registry:
             if ep.name not in self._entries:
                 try:
                     self._entries[ep.name] = ep.load()
-                except Exception:  # pragma: no cover - a broken plugin is skipped, not fatal
-                    continue
+                except Exception as e:  # a broken plugin must not break femld: kept, reported
+                    self.failed[ep.name] = f"{ep.value}: {type(e).__name__}: {e}"
 
     def names(self) -> list[str]:
         """Sorted list of registered names."""
@@ -82,8 +84,19 @@ class Registry:
             return self._entries[name]
         except KeyError:
             known = ", ".join(self.names())
+            if name in self.failed:
+                raise UnknownNameError(
+                    f"{self.kind} {name!r} is installed as a plugin (entry point group "
+                    f"{self.group!r}) but failed to load: {self.failed[name]}; fix or "
+                    f"reinstall the package that provides it (known {self.kind}s: {known})"
+                ) from None
+            broken = (
+                f" (plugins that failed to load: {', '.join(sorted(self.failed))})"
+                if self.failed
+                else ""
+            )
             raise UnknownNameError(
-                f"unknown {self.kind} {name!r}; known {self.kind}s: {known}"
+                f"unknown {self.kind} {name!r}; known {self.kind}s: {known}{broken}"
             ) from None
 
     def __contains__(self, name: str) -> bool:

@@ -1,7 +1,9 @@
 """Plugins from outside femld: an element type and an integrator installed through the entry-point
 groups ``femld.elements`` and ``femld.integrators`` (a throw-away distribution built in the test)
 run from YAML like the built-ins, and are asked for their capabilities through the declared
-protocol (ElementBatch capabilities, Integrator.recommended_dt / dt_variants)."""
+protocol (ElementBatch capabilities, Integrator.recommended_dt / dt_variants).  One integrator
+is written from scratch against the base class (no built-in behind it), and a plugin that fails
+to load is named, with its error, where a scene asks for it."""
 
 from __future__ import annotations
 
@@ -19,6 +21,8 @@ from femld.cli import main as femld_cli
 PLUGIN = '''
 import numpy as np
 from femld.elements.beam2d import Beam2D
+from femld.errors import ModelError
+from femld.integrators.base import Integrator, State
 from femld.integrators.euler_maruyama import EulerMaruyama
 
 
@@ -29,6 +33,32 @@ class StiffBeam(Beam2D):
 
     def __init__(self, X1, X2, EI, EA, options=None, material=None):
         super().__init__(X1, X2, 2.0 * np.asarray(EI), EA, options, material)
+
+
+class ScratchBackwardEuler(Integrator):
+    """Backward Euler of the linear path written against the base class alone:
+    (C + dt K) q' = C q + dt f + sqrt(2 kT dt) L xi, with C = L L^T (the consistent noise)."""
+
+    name = "scratch-backward-euler"
+
+    def __init__(self, model, dt, **options):
+        super().__init__(model, dt, **options)
+        if not model.linear:
+            raise ModelError("scratch-backward-euler: linear models only")
+        C, K = model.C.toarray(), model.K.toarray()
+        self._A = np.linalg.inv(C + dt * K)
+        self._C = C
+        bath = model.bath
+        self._L = None if bath is None else np.linalg.cholesky(C) * np.sqrt(2 * bath.kT * dt)
+
+    def step(self, state: State) -> State:
+        rhs = state.q @ self._C + self.dt * self.model.f
+        if self._L is not None:
+            rhs = rhs + state.rng.standard_normal(state.q.shape) @ self._L.T
+        state.q = rhs @ self._A.T
+        state.t += self.dt
+        state.step += 1
+        return state
 
 
 class PluginEM(EulerMaruyama):
@@ -48,6 +78,8 @@ stiff-beam2d = femld_plugin_demo:StiffBeam
 
 [femld.integrators]
 plugin-em = femld_plugin_demo:PluginEM
+scratch-backward-euler = femld_plugin_demo:ScratchBackwardEuler
+broken-integrator = femld_plugin_demo:NoSuchClass
 """
 
 
@@ -142,3 +174,37 @@ def test_element_capabilities_are_declared_by_the_base_class():
         assert hasattr(ElementBatch, name), name
     tb = registry.elements.get("beam2d-twistbend")
     assert tb.material_fields == ("GJ", "twist_bend")
+
+
+def test_integrator_written_from_scratch_runs_from_yaml_to_the_static_solution(plugin, tmp_path):
+    """No built-in behind it: 200 backward-Euler steps of 20 tau_1 in all relax the loaded
+    filament to the static deflection (error ~ exp(-20) of it)."""
+    path = _scene("beam2d", "scratch-backward-euler", tmp_path, bath=False)
+    d = yaml.safe_load(path.read_text())
+    model = femld.Scene.model_validate(d).compile()
+    from femld.timestep import time_scales
+
+    tau = time_scales(model).tau_1
+    d["integrator"]["dt"] = 0.1 * tau
+    d["run"] = {"t_end": 20 * tau, "burn_in": 19 * tau, "ensemble": 2, "sample_every": 200}
+    path.write_text(yaml.safe_dump(d))
+    assert femld_cli(["run", str(path), "--out", str(tmp_path / "scratch"), "--quiet"]) == 0
+    ran = json.loads((tmp_path / "scratch" / "summary.json").read_text())
+    assert femld_cli(["solve", str(path), "--out", str(tmp_path / "static"), "--quiet"]) == 0
+    static = json.loads((tmp_path / "static" / "summary.json").read_text())
+    key = "midpoint_deflection[f1]"
+    assert ran["integrator"] == "scratch-backward-euler"
+    w, w0 = ran["observables"][key]["mean"], static["observables"][key]["mean"]
+    assert abs(w - w0) < 1e-6 * abs(w0), (w, w0)
+
+
+def test_a_plugin_that_fails_to_load_is_named_with_its_error(plugin, tmp_path, capsys):
+    path = _scene("beam2d", "broken-integrator", tmp_path)
+    assert femld_cli(["run", str(path), "--out", str(tmp_path / "b"), "--quiet"]) == 2
+    err = capsys.readouterr().err
+    assert "'broken-integrator' is installed as a plugin" in err
+    assert "femld_plugin_demo:NoSuchClass: AttributeError" in err
+    assert "Traceback" not in err
+    assert "broken-integrator" in registry.integrators.failed
+    with pytest.raises(registry.UnknownNameError, match="plugins that failed to load"):
+        registry.integrators.get("no-such-name")

@@ -105,8 +105,12 @@ class ElementBatch(ABC):
         """True when :meth:`axial_strain` is exactly a quadratic polynomial of the element DOFs
         (the fixed frame's von Karman strain): the solvers read it off once and condense the
         drag-free DOFs in closed form.  False (a co-rotational frame): they call the element
-        methods and solve the fast-DOF equilibrium by Newton's method."""
-        return True
+        methods and solve the fast-DOF equilibrium by Newton's method.
+
+        The default is False, the general path that is right for any element; a type whose
+        strain is quadratic says so (``beam2d``/``beam3d`` in the fixed frame), since the
+        closed-form condensation is wrong for any other strain."""
+        return False
 
     def tangent_stiffness_columns(self, xe: np.ndarray, columns) -> np.ndarray:
         """:meth:`tangent_stiffness` where only the element DOF positions ``columns`` are needed
