@@ -60,8 +60,9 @@ def auto_dt(scene: Scene, model=None, accuracy: float = 0.01) -> Scene:
     check_accuracy(accuracy)
     model = scene.compile() if model is None else model
     spec = _require(scene, "integrator")
-    registry.integrators.get(spec.type).check_options(spec.options)
-    theta = spec.options.get("theta", None if spec.type == "metropolis" else 0.5)
+    cls = registry.integrators.get(spec.type)
+    cls.check_options(spec.options)
+    theta = spec.options.get("theta", cls.default_theta)
     dt, _ = recommend_dt(model, spec.type, accuracy, theta)
     return scene.model_copy(update={"integrator": spec.model_copy(update={"dt": dt})})
 

@@ -459,20 +459,15 @@ class ZeroVariance:
 def zero_variance_valid(model, integrator) -> str | None:
     """One-line warning when zero-variance estimates of a run would be biased, else None.
 
-    Exact stationary sampling of ``exp(-U_eff / kT)`` is what the Stein identity needs:
-    integrators that declare it (class attribute ``exact_equilibrium = True``, the
-    ``metropolis`` integrator) and, on linear models with ``noise: consistent``, ``implicit``
+    Exact stationary sampling of ``exp(-U_eff / kT)`` is what the Stein identity needs, as
+    the integrator declares it (:meth:`~femld.integrators.base.Integrator.samples_exactly`):
+    ``metropolis`` always, and, on linear models with ``noise: consistent``, ``implicit``
     with ``theta = 1/2`` or ``stationary: exact``.  Anything else samples a biased
     distribution, and the zero-variance mean is shifted by its ``<r . y>``.
     """
-    if getattr(integrator, "exact_equilibrium", False):
+    if integrator.samples_exactly():
         return None
-    name = getattr(integrator, "name", type(integrator).__name__)
-    bath = model.bath
-    if name == "implicit" and model.linear and bath is not None and bath.noise == "consistent":
-        theta = getattr(integrator, "theta", None)
-        if theta == 0.5 or getattr(integrator, "stationary", "plain") == "exact":
-            return None
+    name = integrator.name
     why = "a nonlinear model" if not model.linear else "a linear model without exact stationarity"
     return (
         f"zero-variance estimates (':zv' keys) assume exact sampling of exp(-U_eff/kT), but "

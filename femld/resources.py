@@ -91,19 +91,13 @@ def run_memory(model, integrator, run, n_observables: int) -> MemoryEstimate:
     """Estimated peak memory of ``run`` (:class:`~femld.scene.RunSpec`) with ``integrator``."""
     B = int(run.ensemble)
     n, nf = model.n_red, model.n_full
-    n_random = int(getattr(integrator, "n_random", 0) or 0)
+    n_random = int(integrator.n_random or 0)
     state = 8.0 * B * (STATE_COPIES * n + FULL_COPIES * nf + n_random)
     n_steps = max(1, int(round(run.t_end / integrator.dt)))
     n_samples = n_steps // run.sample_every + 1
     samples = 8.0 * SAMPLE_COPIES * n_samples * B * max(n_observables, 0)
     matrices = _integrator_bytes(integrator)
-    per_member = (
-        not model.linear
-        and getattr(integrator, "dense", False)
-        and not getattr(integrator, "shared", False)
-        and integrator.name in ("implicit", "metropolis")
-    )
-    tangents = 8.0 * TANGENT_COPIES * B * n * n if per_member else 0.0
+    tangents = 8.0 * TANGENT_COPIES * B * n * n if integrator.per_member_tangents() else 0.0
     return MemoryEstimate(state, samples, matrices + tangents, n_samples, tangents)
 
 
@@ -131,8 +125,9 @@ def check_run_memory(model, integrator, run, n_observables: int) -> MemoryEstima
             else "the model alone does not fit: use a coarser mesh"
         )
         fix += "; run more members as separate runs or sweep replicas (femld sweep, replicas: N)"
-        if est.tangents > 0.5 * est.total and integrator.name == "implicit":
-            fix += ", or use integrator option tangent: shared"
+        advice = integrator.memory_advice()
+        if est.tangents > 0.5 * est.total and advice:
+            fix += f", or {advice}"
     else:
         factor = int(np.ceil(est.samples / max(avail - est.state - est.matrices, 1.0)))
         fix = (

@@ -358,8 +358,7 @@ def test_validity_warning():
     elem = loaded_filament(noise="element").compile()
     assert zero_variance_valid(elem, integ(elem, type="implicit", dt=1e-4, theta=0.5))
 
-    class Exact:
-        name = "metropolis"
-        exact_equilibrium = True
-
-    assert zero_variance_valid(net, Exact()) is None
+    # the integrators declare it (Integrator.samples_exactly), no name is matched
+    mh = integ(net, type="metropolis", dt=1e-3)
+    assert mh.samples_exactly() and zero_variance_valid(net, mh) is None
+    assert not integ(net, type="implicit", dt=1e-3, theta=0.5).samples_exactly()

@@ -75,6 +75,13 @@ class Integrator(ABC):
 
     name: ClassVar[str]
     option_names: ClassVar[tuple[str, ...]] = ()
+    #: True when the chain's stationary law is exactly ``exp(-U_eff / kT)`` on every model (a
+    #: Metropolis-adjusted step); :meth:`samples_exactly` decides per model and options
+    exact_equilibrium: ClassVar[bool] = False
+    #: the theta a time-step rule assumes when the scene gives none (None: the scheme's own)
+    default_theta: ClassVar[float | None] = 0.5
+    #: random numbers drawn per member and step (the memory estimate counts them)
+    n_random: int = 0
 
     def __init__(self, model, dt: float, **options: Any):
         self.check_options(options)
@@ -119,6 +126,22 @@ class Integrator(ABC):
     def stability_limit(self) -> float | None:
         """Largest stable ``dt`` (None if unconditionally stable)."""
         return None
+
+    # -- capabilities (what the estimators, the memory check and the CLI ask) -------------------
+    def samples_exactly(self) -> bool:
+        """True when this integrator, on this model with these options, samples
+        ``exp(-U_eff / kT)`` exactly, as the zero-variance (Stein) estimators need."""
+        return self.exact_equilibrium
+
+    def per_member_tangents(self) -> bool:
+        """True when a step holds a dense ``n x n`` tangent for every member (the memory check
+        counts ``B n^2`` floats for it)."""
+        return False
+
+    def memory_advice(self) -> str:
+        """An option of this integrator that lowers its memory, for the out-of-memory message
+        (empty when there is none)."""
+        return ""
 
     @abstractmethod
     def step(self, state: State) -> State:

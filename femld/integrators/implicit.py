@@ -101,6 +101,23 @@ class Implicit(Integrator):
     DENSE_MAX: ClassVar[int] = 400
     BLOCK_FLOATS: ClassVar[int] = 2_000_000
 
+    def samples_exactly(self) -> bool:
+        """Exact stationary law on linear models with the consistent noise, at ``theta = 1/2``
+        or with ``stationary: exact`` (the Lyapunov equation of the step is solved)."""
+        bath = self.model.bath
+        return (
+            self.model.linear
+            and bath is not None
+            and bath.noise == "consistent"
+            and (self.theta == 0.5 or self.stationary == "exact")
+        )
+
+    def per_member_tangents(self) -> bool:
+        return not self.model.linear and self.dense and not self.shared
+
+    def memory_advice(self) -> str:
+        return "" if self.shared else "use integrator option tangent: shared"
+
     def __init__(
         self,
         model,

@@ -199,10 +199,15 @@ class Metropolis(Integrator):
     #: the chain samples the model's Boltzmann distribution exactly (zero-variance estimators
     #: and equilibrium claims rely on it)
     exact_equilibrium: ClassVar[bool] = True
+    #: theta is chosen by the proposal's form (1 dense, 1/2 sparse) when the scene gives none
+    default_theta: ClassVar[float | None] = None
     DENSE_MAX: ClassVar[int] = 400
     #: slow DOFs up to which ``A`` is factorised by one batched call for all members (small
     #: models, large ensembles); above, member by member (LU of ``A`` and its determinant at once)
     BATCH_MAX: ClassVar[int] = 64
+
+    def per_member_tangents(self) -> bool:
+        return not self.model.linear and self.dense
 
     def __init__(self, model, dt: float, theta: float | None = None, proposal: str = "auto"):
         if model.bath is None:

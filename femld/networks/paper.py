@@ -118,17 +118,16 @@ def paper_scene(
         step) is faster per step but its stationary distribution on a nonlinear network
         carries the time-step error of the linearised step; its scene observes the plain keys
         only, the zero-variance means being shifted by that bias.  The Metropolis acceptance
-        depends on the material at the paper ``dt``: 0.3-0.4 for ``ATP-120nm``
-        (``dt = 2.05e-6``), about zero for ``ATP-1.2um`` (``dt = 2.05e-5``; measured 0.03 at
-        ``1.3e-6``, 0.53 at ``2e-8``, on a material with ``EI`` ten times smaller and ``EA``
-        ten times larger), so that material needs ``steps`` raised about a
-        thousandfold for an exact run;
-        :func:`~femld.networks.shear.strain_sweep` warns about levels that hardly move.
+        at the paper ``dt`` is 0.3-0.4 for ``ATP-120nm`` (``dt = 2.05e-6``, the linearised
+        proposal) and about 0.7 for ``ATP-1.2um`` (``dt = 2.05e-5``, EA L/kT = 1e7: the
+        projected proposal, which keeps the stiff stretching shells; the linearised one accepts
+        nothing there); :func:`~femld.networks.shear.strain_sweep` warns about levels that
+        hardly move.
     theta : float, optional
-        Implicitness of the step.  Default ``1`` (the stiff modes decorrelate in one step);
-        for ``metropolis`` on a network with more slow DOFs than the dense proposal handles
-        (:attr:`femld.integrators.metropolis.Metropolis.DENSE_MAX`, the paper network has
-        about 300) the default is ``1/2``, the only proposal formed sparsely.
+        Implicitness of the step.  Default ``1`` (the stiff modes decorrelate in one step),
+        except for an integrator that chooses its own (``default_theta`` None: ``metropolis``
+        takes 1 where its proposal is formed densely and 1/2, the only sparse form, above
+        :attr:`femld.integrators.metropolis.Metropolis.DENSE_MAX` slow DOFs).
     """
     from .. import registry
     from ..scene import ObservableSpec
@@ -138,20 +137,15 @@ def paper_scene(
     if integrator is None:  # the exact sampler needs a temperature
         integrator = "metropolis" if network.bath is not None else "implicit"
     cls = registry.integrators.get(integrator)
-    if theta is None:
+    if theta is None and cls.default_theta is not None:
         theta = 1.0
-        if integrator == "metropolis" and network.bath is not None:
-            from ..model import Model
-
-            model = Model.from_spec(network)
-            if model.n_red - len(model.fast_axial) > cls.DENSE_MAX:
-                theta = 0.5
+    options = {} if theta is None else {"theta": float(theta)}
     observe = [ObservableSpec(name="shear_force"), ObservableSpec(name="shear_stress")]
-    if getattr(cls, "exact_equilibrium", False):
+    if cls.exact_equilibrium:
         observe += [ObservableSpec(name=o.name, estimator="zero-variance") for o in observe]
     return Scene(
         model=network,
-        integrator=IntegratorSpec(type=integrator, dt=t_end / steps, theta=float(theta)),
+        integrator=IntegratorSpec(type=integrator, dt=t_end / steps, **options),
         run=RunSpec(
             t_end=t_end,
             burn_in=burn_in_fraction * t_end,
