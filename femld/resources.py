@@ -26,6 +26,7 @@ import os
 from dataclasses import dataclass
 
 import numpy as np
+import scipy.sparse as sp
 
 from .errors import ModelError
 
@@ -82,7 +83,7 @@ def _integrator_bytes(integ) -> float:
     for v in vars(integ).values():
         if isinstance(v, np.ndarray):
             total += v.nbytes
-        elif hasattr(v, "data") and hasattr(v, "nnz"):  # scipy sparse
+        elif sp.issparse(v):
             total += v.data.nbytes * 2
     return total
 

@@ -151,7 +151,7 @@ def default_start(model, run) -> str:
     """The start a run uses: ``run.start``, or by default an equilibrium draw when the model
     has a bath and the reference state (:meth:`Model.initial_q`) without one.  The one place
     this policy is written (the Simulation, the sweep runner and the shear protocol ask it)."""
-    start = getattr(run, "start", None)
+    start = run.start
     return start or ("equilibrium" if model.bath is not None else "reference")
 
 

@@ -119,7 +119,7 @@ def _newton_matrix(model, q):
     (``rigid_modes: brownian``): the residual of a translation-invariant energy has no
     component along them, so the shift only keeps the factorisation regular."""
     K = tangent_stiffness(model, q)
-    if getattr(model, "brownian", False):
+    if model.brownian:
         import scipy.sparse as sp
 
         K = K + 1e-12 * float(np.abs(K.diagonal()).max()) * sp.identity(K.shape[0], format="csr")

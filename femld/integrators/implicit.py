@@ -231,7 +231,7 @@ class Implicit(Integrator):
         self._fe = ForceEvaluator(model)
         self._ta = TangentAssembler(model)
         fast = model.fast_axial
-        if len(fast) == 0 and len(model.axial_dofs) and not getattr(model, "brownian", False):
+        if len(fast) == 0 and len(model.axial_dofs) and not model.brownian:
             # finite axial drag whose relaxation time xi_ax dx^2 / (4 EA) is below 1e-3 dt:
             # the axial motion is instantaneous on the scale of the step, so it is solved as
             # equilibrium (the fast-axial limit), exactly as for xi_axial = 0.  Not with
