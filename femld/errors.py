@@ -18,6 +18,7 @@ __all__ = [
     "ModelError",
     "StabilityError",
     "ConvergenceError",
+    "RunWarning",
     "format_validation_error",
 ]
 
@@ -36,6 +37,38 @@ class StabilityError(ModelError):
 
 class ConvergenceError(RuntimeError):
     """Newton's method did not reach the requested tolerance."""
+
+
+class RunWarning(str):
+    """A caution about a run's results: its text (a ``str``, as the summary stores it) with a
+    stable ``code`` that callers match instead of the wording.
+
+    ``known_at`` is ``"start"`` for what the set-up knows (time scales, a biased estimator) and
+    ``"end"`` for what only the samples show (low acceptance, chains that have not mixed).
+    """
+
+    code: str
+    known_at: str
+
+    #: the codes femld emits, and when each is known
+    CODES = {
+        "zero-variance-biased": "start",
+        "short-run": "start",
+        "short-burn-in": "start",
+        "not-mixed": "end",
+        "low-acceptance": "end",
+    }
+
+    def __new__(cls, code: str, text: str) -> RunWarning:
+        if code not in cls.CODES:
+            raise ValueError(f"unknown warning code {code!r}; known: {sorted(cls.CODES)}")
+        obj = super().__new__(cls, text)
+        obj.code = code
+        obj.known_at = cls.CODES[code]
+        return obj
+
+    def __reduce__(self):  # pickles (Dask workers, process pools) keep the code
+        return (RunWarning, (self.code, str(self)))
 
 
 _HINTS = {

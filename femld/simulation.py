@@ -34,7 +34,7 @@ from typing import Any
 import numpy as np
 
 from ._version import __version__
-from .errors import ConvergenceError
+from .errors import ConvergenceError, RunWarning
 from .integrators.base import Integrator, State
 from .observables import compile_observables, evaluate
 from .reporters.base import Snapshot
@@ -205,11 +205,14 @@ def convergence_warnings(observables: dict[str, dict[str, Any]]) -> list[str]:
     if not bad:
         return []
     return [
-        "the chains have not mixed enough for these averages to be trusted: "
-        + "; ".join(bad)
-        + " (R-hat compares the members and the halves of each run; ESS counts the "
-        "independent samples); run longer (run.t_end), with more members, or from a start "
-        "nearer equilibrium"
+        RunWarning(
+            "not-mixed",
+            "the chains have not mixed enough for these averages to be trusted: "
+            + "; ".join(bad)
+            + " (R-hat compares the members and the halves of each run; ESS counts the "
+            "independent samples); run longer (run.t_end), with more members, or from a start "
+            "nearer equilibrium",
+        )
     ]
 
 
@@ -226,19 +229,25 @@ def time_scale_warnings(model, run: RunSpec, tau_1: float | None, min_tau: float
     if run.t_end < min_tau * tau_1:
         exact = start == "equilibrium" and model.linear
         out.append(
-            f"run.t_end = {run.t_end:.3g} is {run.t_end / tau_1:.3g} tau_1 ({where}): the "
-            f"slowest mode hardly moves in a run shorter than {min_tau:g} tau_1, so the "
-            "averages are those of the starting states"
-            + (" (exact draws here)" if exact else ", with their bias")
-            + " and each member adds less than one independent sample; lengthen run.t_end to "
-            "several tau_1, or check the material and drag values"
+            RunWarning(
+                "short-run",
+                f"run.t_end = {run.t_end:.3g} is {run.t_end / tau_1:.3g} tau_1 ({where}): the "
+                f"slowest mode hardly moves in a run shorter than {min_tau:g} tau_1, so the "
+                "averages are those of the starting states"
+                + (" (exact draws here)" if exact else ", with their bias")
+                + " and each member adds less than one independent sample; lengthen run.t_end "
+                "to several tau_1, or check the material and drag values",
+            )
         )
     if start == "reference" and run.burn_in < tau_1:
         out.append(
-            f"run.burn_in = {run.burn_in:.3g} is {run.burn_in / tau_1:.3g} tau_1 ({where}) and "
-            "the run starts from the reference state: the samples of the first tau_1 are out of "
-            "equilibrium and bias the averages; set run.burn_in to a few tau_1, or use "
-            "run.start: equilibrium"
+            RunWarning(
+                "short-burn-in",
+                f"run.burn_in = {run.burn_in:.3g} is {run.burn_in / tau_1:.3g} tau_1 ({where}) "
+                "and the run starts from the reference state: the samples of the first tau_1 "
+                "are out of equilibrium and bias the averages; set run.burn_in to a few tau_1, "
+                "or use run.start: equilibrium",
+            )
         )
     return out
 
@@ -317,14 +326,15 @@ class Simulation:
         self.run_spec = run
         specs = [ObservableSpec(name=o) if isinstance(o, str) else o for o in observe]
         self.observables = compile_observables(model, specs) + list(extra_observables)
-        #: one-line cautions about this run's results (also in ``summary["warnings"]``)
-        self.warnings: list[str] = []
+        #: one-line cautions about this run's results (:class:`femld.errors.RunWarning`: text
+        #: and code; in ``summary["warnings"]`` and ``summary["warning_codes"]``)
+        self.warnings: list[RunWarning] = []
         if any(b.control is not None for b in self.observables):
             from .estimators import zero_variance_valid
 
             w = zero_variance_valid(model, integrator)
             if w:
-                self.warnings.append(w)
+                self.warnings.append(RunWarning("zero-variance-biased", w))
         self.progress = progress
         self.n_steps = max(1, int(round(run.t_end / integrator.dt)))
         #: the members' starting states (B, n_red), or None for what ``run.start`` asks for
@@ -588,11 +598,15 @@ class Simulation:
             if acc < LOW_ACCEPTANCE:
                 # exact but stuck: the averages are those of the starting states
                 warns.append(
-                    f"acceptance {acc:.3f}: the Metropolis chain barely moves at dt = "
-                    f"{self.integrator.dt:g}, so the averages are little more than those of the "
-                    "starting states; lower integrator.dt (`femld validate` or --dt auto "
-                    "recommends one)"
+                    RunWarning(
+                        "low-acceptance",
+                        f"acceptance {acc:.3f}: the Metropolis chain barely moves at dt = "
+                        f"{self.integrator.dt:g}, so the averages are little more than those of "
+                        "the starting states; lower integrator.dt (`femld validate` or --dt auto "
+                        "recommends one)",
+                    )
                 )
         if warns:
             out["warnings"] = warns
+            out["warning_codes"] = [w.code for w in warns]
         return out

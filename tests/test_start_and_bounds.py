@@ -209,3 +209,20 @@ def test_the_start_is_resolved_once_and_initial_state_has_no_side_effect():
     assert [o.key for o in given.observables][-1] == extra[0].key
     named = build_simulation(sc, model, start=q0, start_label="equilibrium")
     assert named.start == "equilibrium"
+
+
+def test_warnings_carry_a_code_that_callers_match_instead_of_the_wording():
+    """Every caution is a :class:`femld.errors.RunWarning`: its text (what the summary file
+    stores) and a stable code, with when it is known; the summary lists the codes."""
+    from femld.errors import RunWarning
+
+    d = _readme_linear().to_dict()
+    d["run"].update(t_end=d["integrator"]["dt"], ensemble=8, start="reference")
+    res = femld.run_scene(femld.Scene.model_validate(d))
+    s = res.summary
+    assert s["warning_codes"] == [w.code for w in s["warnings"]]
+    assert {"short-run", "short-burn-in"} <= set(s["warning_codes"])
+    assert all(isinstance(w, RunWarning) and w.known_at == "start" for w in s["warnings"][:2])
+    assert json.loads(json.dumps(s["warnings"])) == [str(w) for w in s["warnings"]]
+    with pytest.raises(ValueError, match="unknown warning code"):
+        RunWarning("no-such-code", "text")

@@ -46,7 +46,7 @@ def cmd_run(args) -> int:
     dest = _write_summary(Path(args.out), res.summary)
     for w in res.summary.get("warnings", []):
         # known only at the end (the others were printed at the start)
-        if w.startswith(("acceptance ", "the chains have not mixed")):
+        if w.known_at == "end":
             _warn(w)
     if not args.quiet:
         s = res.summary
