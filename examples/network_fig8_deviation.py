@@ -102,8 +102,11 @@ def main(argv=None):
     ax.set_xlabel("tau / G0")
     ax.set_ylabel("tau / tau_0  (tau_0 = G0 gamma)")
     ax.set_yscale("log")
+    run, integ = table.meta["run"], table.meta["integrator"]
     ax.set_title(
-        "deviation from linear response (lines: athermal; markers: thermal, exact sampler, 1 SE)",
+        "deviation from linear response (lines: athermal; markers: thermal)\n"
+        f"{integ['type']} at dt = {integ['dt']:.3g}, zero-variance estimate, "
+        f"1 SE over {run['ensemble']} runs of t* = {table.meta.get('tstar', 8.0):g}",
         fontsize=9,
     )
     ax.legend(fontsize=7)
