@@ -9,7 +9,7 @@ import numpy as np
 
 from . import registry
 from ._version import __version__
-from .errors import ModelError
+from .errors import ModelError, SceneError
 from .observables import compile_observables, evaluate
 from .scene import IntegratorSpec, RunSpec, Scene
 
@@ -117,15 +117,52 @@ def run_scene(scene: Scene, progress: bool = False, model=None, reporters=()):
     return build_simulation(scene, model, reporters, progress).run()
 
 
-def solve_scene(scene: Scene, model=None) -> tuple[np.ndarray, dict[str, Any]]:
-    """Static zero-temperature equilibrium; returns ``(q, summary)`` in the run summary format."""
-    from .static import solve_static
+def solve_scene(
+    scene: Scene, model=None, branch: str = "stable"
+) -> tuple[np.ndarray, dict[str, Any]]:
+    """Static equilibrium; returns ``(q, summary)`` in the run summary format.
 
+    The summary gives the lowest eigenvalue of the reduced tangent at the solution and
+    ``stable: true|false`` (null above :data:`femld.static.STABILITY_MAX_DOFS` free DOFs).
+    Newton from the reference state can end on an unstable equilibrium (the straight state of
+    a filament compressed past buckling); with ``branch="stable"`` (default) the solve then
+    leaves it along its softest mode for the lower neighbouring minimum
+    (:func:`femld.static.stable_minimum`) and says so under ``"branch"``; ``branch="as-is"``
+    keeps the unstable state, with a warning in ``summary["warnings"]``.
+    """
+    from .static import is_stable, lowest_eigenvalue, solve_static, stable_minimum
+
+    if branch not in ("stable", "as-is"):
+        raise SceneError(f"branch = {branch!r}; use 'stable' (default) or 'as-is'")
     t0 = time.perf_counter()
     model = scene.compile() if model is None else model
     bound = compile_observables(model, scene.observe)
     res = solve_static(model)
-    x = model.full(res.q[None, :])
+    q, iterations, residual = res.q, res.iterations, res.residual
+    lam = lowest_eigenvalue(model, q)
+    stable = is_stable(model, lam, q)
+    notes: dict[str, Any] = {"branch": "as solved (Newton from the reference state)"}
+    warnings: list[str] = []
+    if stable is False and branch == "stable":
+        lam_saddle = lam
+        q = stable_minimum(model, q)
+        final = solve_static(model, q)  # polish the minimum to the solver's tolerance
+        q, residual = final.q, final.residual
+        iterations += final.iterations
+        lam = lowest_eigenvalue(model, q)
+        stable = is_stable(model, lam, q)
+        notes = {
+            "branch": "stable minimum: Newton ended on an unstable equilibrium (lowest "
+            f"tangent eigenvalue {lam_saddle:.6g}), left along its softest mode for the lower "
+            "neighbouring minimum",
+            "unstable_lowest_eigenvalue": lam_saddle,
+        }
+    elif stable is False:
+        warnings.append(
+            f"the equilibrium is unstable (lowest tangent eigenvalue {lam:.6g} < 0): a saddle "
+            "that any perturbation leaves; drop --branch as-is for the stable minimum"
+        )
+    x = model.full(q[None, :])
     vals = evaluate(model, bound, x)
     summary = {
         "observables": {
@@ -133,8 +170,11 @@ def solve_scene(scene: Scene, model=None) -> tuple[np.ndarray, dict[str, Any]]:
             for k, v in vals.items()
         },
         "steps": 0,
-        "newton_iterations": res.iterations,
-        "residual": res.residual,
+        "newton_iterations": iterations,
+        "residual": residual,
+        "lowest_eigenvalue": lam,
+        "stable": stable,
+        **notes,
         "wall_s": time.perf_counter() - t0,
         "solver": "direct (linear path)" if model.linear else "Newton (full model)",
         "element": model.spec.element,
@@ -142,7 +182,9 @@ def solve_scene(scene: Scene, model=None) -> tuple[np.ndarray, dict[str, Any]]:
         "n_dofs": model.n_red,
         "femld_version": __version__,
     }
-    return res.q, summary
+    if warnings:
+        summary["warnings"] = warnings
+    return q, summary
 
 
 def validate_scene(scene: Scene) -> list[str]:

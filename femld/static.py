@@ -130,6 +130,25 @@ def _newton_matrix(model, q):
 STABILITY_MAX_DOFS = 1500
 
 
+def lowest_eigenvalue(model, q: np.ndarray) -> float | None:
+    """Lowest eigenvalue of the reduced tangent stiffness at ``q`` (the constant ``K`` on the
+    linear path): negative at an unstable equilibrium (a saddle), positive at a strict local
+    minimum.  None above :data:`STABILITY_MAX_DOFS` free DOFs (a dense eigensolve)."""
+    if model.n_red > STABILITY_MAX_DOFS:
+        return None
+    K = (model.K if model.linear else tangent_stiffness(model, q)).toarray()
+    return float(np.linalg.eigvalsh(0.5 * (K + K.T))[0])
+
+
+def is_stable(model, lam: float | None, q: np.ndarray) -> bool | None:
+    """``lam`` (:func:`lowest_eigenvalue`) against the rounding of the tangent's scale: True at
+    a minimum, False at a saddle, None when unknown."""
+    if lam is None:
+        return None
+    K = model.K if model.linear else tangent_stiffness(model, q)
+    return bool(lam >= -1e-9 * float(abs(K).max()))
+
+
 def stable_minimum(model, q: np.ndarray, tol: float = 1e-10) -> np.ndarray:
     """``q`` itself when it is a local energy minimum, else a nearby minimum: a saddle is left
     along its softest mode, both ways, for the lower of the two neighbouring minima (used by

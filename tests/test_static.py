@@ -124,3 +124,42 @@ def test_newton_stops_at_the_rounding_floor_of_a_prestressed_stiff_filament():
     res = solve_static(m)
     fe = m.elements.internal_force(m.element_dofs(m.full(res.q[None])))
     assert res.residual < 1e-9 * np.abs(fe).max(), (res.residual, np.abs(fe).max())
+
+
+def test_solve_reports_stability_and_returns_the_stable_buckled_branch(tmp_path, capsys):
+    """``femld solve`` on the README's first run (hinged, n = 4, end pushed in by 3 eps_c0):
+    Newton from the straight state ends on the straight saddle (F = 3 F_c0); the solve leaves
+    it for the buckled minimum, whose uniform axial force is exactly the discrete model's
+    Euler load (von Karman strain, hinged Hermite beam: the lowest eigenvalue of (K_b, G)),
+    and says so.  ``--branch as-is`` keeps the saddle with a warning."""
+    import json
+    from pathlib import Path
+
+    import scipy.linalg as sl
+
+    from femld.cli import main as femld_cli
+    from femld.theory.buckling import hinged_beam_matrices
+
+    scene = Path(__file__).resolve().parents[1] / "examples" / "first_run.yaml"
+    Kb, G = hinged_beam_matrices(4, 1.0, 100.0)
+    F_c = float(sl.eigh(Kb, G, eigvals_only=True)[0])
+    assert femld_cli(["solve", str(scene), "--out", str(tmp_path / "s"), "--quiet"]) == 0
+    s = json.loads((tmp_path / "s" / "summary.json").read_text())
+    F = s["observables"]["axial_force"]["mean"]
+    assert s["stable"] is True and s["lowest_eigenvalue"] > 0
+    assert s["branch"].startswith("stable minimum") and s["unstable_lowest_eigenvalue"] < 0
+    assert abs(F - F_c) < 1e-6 * F_c, f"F = {F!r}, discrete Euler load {F_c!r}"
+    capsys.readouterr()
+    assert femld_cli(["solve", str(scene), "--out", str(tmp_path / "a"), "--branch", "as-is"]) == 0
+    out = capsys.readouterr()
+    a = json.loads((tmp_path / "a" / "summary.json").read_text())
+    assert a["stable"] is False and a["lowest_eigenvalue"] < 0
+    assert abs(a["observables"]["axial_force"]["mean"] / (np.pi**2 * 100.0) - 3.0) < 1e-3
+    assert "the equilibrium is unstable" in out.err and "UNSTABLE" in out.out
+    assert "the equilibrium is unstable" in a["warnings"][0]
+
+
+def test_solve_of_a_stable_linear_model_says_stable():
+    sc = femld.Scene.model_validate(filament_scene(n=6))
+    q, s = femld.solve_scene(sc)
+    assert s["stable"] is True and s["lowest_eigenvalue"] > 0 and s["branch"].startswith("as")

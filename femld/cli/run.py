@@ -112,12 +112,22 @@ def cmd_solve(args) -> int:
 
     scene = _load(args.scene)
     model = scene.compile()
-    q, summary = solve_scene(scene, model=model)
+    q, summary = solve_scene(scene, model=model, branch=args.branch)
+    for w in summary.get("warnings", []):
+        _warn(w)
     files = write_displacement(Path(args.out), model, q)
     summary["files"] = [f.name for f in files]
     dest = _write_summary(Path(args.out), summary)
     if not args.quiet:
         print(f"static equilibrium ({summary['solver']}), residual {summary['residual']:.3g}")
+        lam, stable = summary["lowest_eigenvalue"], summary["stable"]
+        if stable is None:
+            print("  stability: not checked (too many DOFs for the dense eigensolve)")
+        else:
+            print(
+                f"  {'stable' if stable else 'UNSTABLE'}: lowest tangent eigenvalue {lam:.6g}"
+                + ("" if summary["branch"].startswith("as solved") else f"; {summary['branch']}")
+            )
         _print_obs(summary)
         print(f"summary: {dest}")
         print("displacement: " + ", ".join(str(f) for f in files))
@@ -166,6 +176,13 @@ def add_scene_commands(sub) -> None:
     s.add_argument("scene")
     s.add_argument("--out", required=True, metavar="DIR", help="output directory")
     s.add_argument("--quiet", action="store_true", help="no printout")
+    s.add_argument(
+        "--branch",
+        choices=("stable", "as-is"),
+        default="stable",
+        help="on an unstable equilibrium (e.g. the straight state past buckling) go on to the "
+        "stable minimum (stable, default) or keep it with a warning (as-is)",
+    )
     s.set_defaults(fn=cmd_solve)
     text = "check a scene and print what it would simulate"
     v = sub.add_parser("validate", help=text, description=text)
