@@ -34,7 +34,7 @@ from typing import Any
 import numpy as np
 
 from ._version import __version__
-from .errors import ConvergenceError, RunWarning
+from .errors import ConvergenceError, ModelError, RunWarning
 from .integrators.base import Integrator, State
 from .observables import compile_observables, evaluate
 from .reporters.base import Snapshot
@@ -216,6 +216,26 @@ def convergence_warnings(observables: dict[str, dict[str, Any]]) -> list[str]:
     ]
 
 
+def check_run_length(run: RunSpec, dt: float) -> None:
+    """Refuse a run that cannot give what it asks (:class:`~femld.errors.ModelError`, before any
+    work): ``t_end`` shorter than one step, or no sample left after ``burn_in`` (samples are
+    taken every ``sample_every`` steps from ``t = 0``)."""
+    if run.t_end < dt * (1.0 - 1e-9):
+        raise ModelError(
+            f"run.t_end = {run.t_end:.6g} is shorter than one step (integrator.dt = {dt:.6g}), "
+            "so the run would take one step and report a t_end it was not given; lengthen "
+            "run.t_end or lower integrator.dt"
+        )
+    n_steps = max(1, int(round(run.t_end / dt)))
+    last = (n_steps // run.sample_every) * run.sample_every * dt
+    if run.burn_in > 0 and last < run.burn_in * (1.0 - 1e-12):
+        raise ModelError(
+            f"run: no sample is left after run.burn_in = {run.burn_in:.6g}: the last sample is "
+            f"at t = {last:.6g} ({n_steps} steps of {dt:.6g}, one sample every "
+            f"{run.sample_every}); lower run.burn_in or run.sample_every, or lengthen run.t_end"
+        )
+
+
 def time_scale_warnings(model, run: RunSpec, tau_1: float | None, min_tau: float = 2.0):
     """Cautions about a thermal run, or its burn-in, short against the slowest relaxation time
     ``tau_1``: ``run.t_end < min_tau tau_1``, and a reference start with ``burn_in < tau_1``."""
@@ -336,6 +356,7 @@ class Simulation:
             if w:
                 self.warnings.append(RunWarning("zero-variance-biased", w))
         self.progress = progress
+        check_run_length(run, integrator.dt)
         self.n_steps = max(1, int(round(run.t_end / integrator.dt)))
         #: the members' starting states (B, n_red), or None for what ``run.start`` asks for
         self._q0 = None if start is None else np.asarray(start, float)

@@ -129,6 +129,25 @@ def test_dt_must_be_finite(tmp_path, capsys):
     refused(code, err, "integrator.dt", "finite number")
 
 
+@pytest.mark.parametrize(
+    "run, needles",
+    [
+        ({"t_end": 1e-10}, ("run.t_end = 1e-10 is shorter than one step", "dt = 1e-08")),
+        (
+            {"t_end": 4e-7, "burn_in": 3.9e-7, "sample_every": 16},
+            ("no sample is left after run.burn_in = 3.9e-07", "one sample every 16"),
+        ),
+    ],
+)
+def test_a_run_that_cannot_give_what_it_asks_is_refused(tmp_path, capsys, run, needles):
+    """No silent acceptance: t_end below one step, or a burn-in that leaves no sample."""
+    d = short()
+    d["run"].update(run)
+    code, _, err = cli(capsys, "run", write(tmp_path, d), "--out", tmp_path / "o")
+    refused(code, err, *needles)
+    assert not (tmp_path / "o").exists()
+
+
 # -- 1. resource preflight ----------------------------------------------------------------------
 @pytest.mark.parametrize("command", ["validate", "run"])
 def test_huge_ensemble_is_refused_before_allocating(tmp_path, capsys, command):
