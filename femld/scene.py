@@ -675,6 +675,12 @@ class Scene(_Frozen):
                 f"{name} {what}, not a mapping; a scene file is a mapping with at least a "
                 "'model' key (model:, integrator:, run:, observe:)"
             )
+        if "model" not in data and ("vary" in data or "scene" in data):
+            raise SceneError(
+                f"{name} is a sweep file (its keys are {', '.join(sorted(map(str, data)))}), not "
+                f"a scene; run it with `femld sweep {name} --out DIR`, or give the scene file it "
+                "names"
+            )
         return cls.model_validate(data)
 
     def to_dict(self) -> dict[str, Any]:

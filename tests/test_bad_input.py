@@ -686,3 +686,13 @@ def test_plot_out_directory_and_refusals(recording, tmp_path, capsys):
     code, _, err = cli(capsys, "plot", recording, "--out", tmp_path / "nodir")
     refused(code, err, "--out", "image file name ending in .png", "nodir/run.png")
     assert not list(tmp_path.glob("nodir*"))
+
+
+def test_a_sweep_file_or_a_directory_given_as_the_scene_says_what_to_do(tmp_path, capsys):
+    sweep = Path(__file__).resolve().parents[1] / "examples" / "sweep_fig4.yaml"
+    for command in ("run", "validate", "solve"):
+        extra = [] if command == "validate" else ["--out", tmp_path / "o"]
+        code, _, err = cli(capsys, command, sweep, *extra)
+        refused(code, err, "is a sweep file", "femld sweep", "--out DIR")
+        code, _, err = cli(capsys, command, tmp_path, *extra)
+        refused(code, err, "is a directory, not a scene file")
