@@ -9,7 +9,7 @@ cell.  Reduced units: filament length ``L = 1``, ``kT = 1``; the paper's actin
 
 Usage::
 
-    python examples/network3d.py [--out docs/network3d.png]
+    python examples/network3d.py [--out figures/network3d.png]   (README figure: --out docs/...)
 """
 
 from __future__ import annotations
@@ -25,7 +25,7 @@ from femld.networks.periodic import periodic_modulus
 
 def main(argv=None):
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    p.add_argument("--out", default="docs/network3d.png", help="figure path")
+    p.add_argument("--out", default="figures/network3d.png", help="figure path")
     p.add_argument("--seed", type=int, default=2)
     args = p.parse_args(argv)
     import matplotlib

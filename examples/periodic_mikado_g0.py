@@ -21,7 +21,7 @@ matters more than the best value.
 
 Usage::
 
-    python examples/periodic_mikado_g0.py [--quick | --smoke] [--out docs/periodic_g0.png]
+    python examples/periodic_mikado_g0.py [--quick | --smoke] [--out figures/periodic_g0.png]
 """
 
 from __future__ import annotations
@@ -109,7 +109,7 @@ def fit_power(rows: list[dict]) -> dict:
 
 
 def main(argv=None):
-    args = mode_parser(__doc__, "docs/periodic_g0.png").parse_args(argv)
+    args = mode_parser(__doc__, "figures/periodic_g0.png").parse_args(argv)
     import matplotlib
 
     matplotlib.use("Agg")

@@ -13,7 +13,7 @@ exact zero-temperature spectrum of the same network as a line (:func:`linear_spe
 
 Usage::
 
-    python examples/periodic_networks.py [--quick] [--out docs]
+    python examples/periodic_networks.py [--quick] [--out figures]   (README: --out docs)
 """
 
 from __future__ import annotations
@@ -145,7 +145,7 @@ def spectrum(out: Path, quick: bool) -> None:
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--quick", action="store_true", help="fewer frequencies and members")
-    ap.add_argument("--out", default="docs", help="figure directory")
+    ap.add_argument("--out", default="figures", help="figure directory (docs: the README figures)")
     args = ap.parse_args()
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)

@@ -467,8 +467,10 @@ def test_the_1p2um_paper_network_mixes_at_the_paper_dt_at_equipartition():
 
     within 3 SE of the members' averages (SE below 1 % of it), from the shell start on; s_0 is
     the athermal state and grad U_eff the slow residual with the drag-free DOFs at equilibrium
-    (envelope theorem).  The energy <U> - U_0 sits 0.5 % below its harmonic n_slow kT / 2: that
-    is the model's anharmonicity, which the energy alone cannot tell from a sampler's bias."""
+    (envelope theorem).  The energy <U> - U_0 sits 0.3-0.5 % below its harmonic n_slow kT / 2
+    (measured -0.35 +/- 0.23 kT and -0.63 +/- 0.20 kT in two runs): that is the model's
+    anharmonicity, which the energy alone cannot tell from a sampler's bias; it is held here
+    within 1 % + 3 SE of the harmonic value."""
     from femld.assembly import internal_force
     from femld.networks.paper import paper_network, paper_scene
     from femld.reporters.base import MemoryReporter
@@ -500,4 +502,14 @@ def test_the_1p2um_paper_network_mixes_at_the_paper_dt_at_equipartition():
     assert abs(mean - n_slow) < 3 * se, (
         f"<(s - s0) . grad U> = {mean:.2f} +/- {se:.2f} kT against n_slow kT = {n_slow} kT "
         "(3 SE of the members' averages)"
+    )
+    from femld.assembly import total_energy
+
+    U0 = float(total_energy(model, q0[None])[0])
+    o, harmonic = s["observables"]["energy"], 0.5 * n_slow * model.bath.kT
+    excess = o["mean"] - U0
+    assert o["sem"] < 0.01 * harmonic, f"energy SE {o['sem']:.3g} kT: too wide to test"
+    assert abs(excess - harmonic) < 0.01 * harmonic + 3 * o["sem"], (
+        f"<U> - U_0 = {excess:.2f} +/- {o['sem']:.2f} kT against n_slow kT / 2 = {harmonic} kT "
+        "(allowed: the 1 % anharmonic part + 3 SE)"
     )
