@@ -114,9 +114,9 @@ def test_run_dt_auto_uses_recommendation(tmp_path, capsys):
     d = filament_scene(
         n=4,
         dt=1e-9,
-        t_end=3e-5,
+        t_end=4e-4,  # about 11 steps of the recommended dt (a run shorter than one is refused)
         ensemble=2,
-        sample_every=10,
+        sample_every=1,
         integrator="implicit",
         noise="consistent",
     )
