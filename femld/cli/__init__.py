@@ -1,5 +1,5 @@
 """Command line: ``femld run | solve | validate | sweep | replay | export | resume | plot | view |
-shear | network``.
+shear | network | rheology``.
 
 Every bad scene or option ends with a one-paragraph message naming the field and the fix, exit
 code 2 and no traceback; output paths are checked before any work starts.  A run stopped by
@@ -9,8 +9,8 @@ code 2 and no traceback; output paths are checked before any work starts.  A run
 
 The command line is the top layer: it imports the library, and no library module imports it.
 One module per command group: :mod:`.run` (run, solve, validate), :mod:`.recording` (replay,
-export, resume, plot, view), :mod:`.sweep` (sweep) and :mod:`.network` (shear, network); the
-conventions they share are in :mod:`.common`.
+export, resume, plot, view), :mod:`.sweep` (sweep), :mod:`.network` (shear, network) and
+:mod:`.rheology` (rheology); the conventions they share are in :mod:`.common`.
 """
 
 from __future__ import annotations
