@@ -696,3 +696,18 @@ def test_a_sweep_file_or_a_directory_given_as_the_scene_says_what_to_do(tmp_path
         refused(code, err, "is a sweep file", "femld sweep", "--out DIR")
         code, _, err = cli(capsys, command, tmp_path, *extra)
         refused(code, err, "is a directory, not a scene file")
+
+
+def test_an_output_path_where_nothing_can_be_created_is_refused_in_plain_words(tmp_path, capsys):
+    """``os.access`` says yes to root under /proc; the probe finds out before any work."""
+    if not Path("/proc").is_dir():
+        pytest.skip("no /proc here")
+    scene = Path(__file__).resolve().parents[1] / "examples" / "first_run.yaml"
+    code, _, err = cli(capsys, "run", scene, "--out", "/proc/femld-x")
+    refused(code, err, "--out /proc/femld-x: nothing can be created under /proc")
+    assert "Errno" not in err
+    code, _, err = cli(
+        capsys, "run", scene, "--out", tmp_path / "o", "--checkpoint", "/proc/femld-x.npz"
+    )
+    refused(code, err, "--checkpoint /proc/femld-x.npz: nothing can be created under /proc")
+    assert ".samples" not in err and not (tmp_path / "o").exists()

@@ -137,7 +137,35 @@ def check_output_path(path, flag: str, kind: str = "dir") -> Path:
         raise SceneError(f"{flag} {path}: {a} is not writable; choose a directory you can write to")
     if p.is_file() and not os.access(p, os.W_OK):
         raise SceneError(f"{flag} {path}: the file is not writable; choose another path")
+    if a.exists() and not (kind == "dir" and p.is_dir()):
+        _probe_writable(a, flag, path)
     return p
+
+
+def os_error_text(e: OSError) -> str:
+    """An operating-system error in plain words: the path, what went wrong, what to do (no
+    errno numbers)."""
+    what = (e.strerror or str(e)).lower()
+    where = f"{e.filename}: " if e.filename else ""
+    return (
+        f"{where}{what}; check that the path exists and that you may read or write there "
+        "(choose another path otherwise)"
+    )
+
+
+def _probe_writable(a: Path, flag: str, path) -> None:
+    """Create and remove a temporary directory under ``a``: ``os.access`` says yes to root
+    everywhere, also where nothing can be created (``/proc``)."""
+    import tempfile
+
+    try:
+        with tempfile.TemporaryDirectory(dir=a, prefix=".femld-probe-"):
+            pass
+    except OSError as e:
+        raise SceneError(
+            f"{flag} {path}: nothing can be created under {a} ({(e.strerror or str(e)).lower()}); "
+            "choose a directory you can write to"
+        ) from None
 
 
 def check_outputs(args, command: str | None) -> None:
@@ -202,7 +230,9 @@ def run_command(fn, args) -> int:
         return 128 + signal.SIGPIPE
     except ValidationError as e:
         print(f"femld: {format_validation_error(e)}", file=sys.stderr)
-    except (SceneError, UnknownNameError, ValueError, OSError) as e:
+    except OSError as e:
+        print(f"femld: {os_error_text(e)}", file=sys.stderr)
+    except (SceneError, UnknownNameError, ValueError) as e:
         print(f"femld: {e}", file=sys.stderr)
     except OverflowError as e:
         print(
@@ -217,8 +247,8 @@ def run_command(fn, args) -> int:
             file=sys.stderr,
         )
         return 1
-    except RuntimeError as e:
-        print(f"femld: {type(e).__name__}: {e}", file=sys.stderr)
+    except RuntimeError as e:  # ConvergenceError and the like: the message says what failed
+        print(f"femld: {e}", file=sys.stderr)
         return 1
     except KeyboardInterrupt as e:
         signum = int(getattr(e, "signum", signal.SIGINT))
