@@ -142,3 +142,15 @@ def test_scene_record_key_records_and_replay_reproduces_summary(tmp_path):
     a = json.loads((tmp_path / "o" / "summary.json").read_text())["observables"]
     b = json.loads((tmp_path / "r" / "summary.json").read_text())["observables"]
     assert a == b
+
+
+def test_an_unknown_option_is_answered_with_the_subcommands_usage(tmp_path, capsys):
+    from pathlib import Path
+
+    scene = str(Path(__file__).resolve().parents[1] / "examples" / "first_run.yaml")
+    with pytest.raises(SystemExit) as e:
+        main(["run", scene, "--out", str(tmp_path / "o"), "--bogus"])
+    err = capsys.readouterr().err
+    assert e.value.code == 2
+    assert "usage: femld run" in err and "femld run: error: unrecognized arguments: --bogus" in err
+    assert not (tmp_path / "o").exists()

@@ -85,9 +85,15 @@ def build_parser() -> argparse.ArgumentParser:
     add_recording_commands(sub)
     add_network_commands(sub)
     add_rheology_command(sub)
+    p.commands = sub.choices  # name -> the subcommand's parser (its usage answers its errors)
     return p
 
 
 def main(argv: list[str] | None = None) -> int:
-    args = build_parser().parse_args(argv)
+    parser = build_parser()
+    args, extra = parser.parse_known_args(argv)
+    if extra:
+        # answered with the subcommand's usage (its options), not the top-level one
+        sub = parser.commands.get(args.command, parser)
+        sub.error(f"unrecognized arguments: {' '.join(extra)}")
     return run_command(args.fn, args)
