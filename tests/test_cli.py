@@ -154,3 +154,16 @@ def test_an_unknown_option_is_answered_with_the_subcommands_usage(tmp_path, caps
     assert e.value.code == 2
     assert "usage: femld run" in err and "femld run: error: unrecognized arguments: --bogus" in err
     assert not (tmp_path / "o").exists()
+
+
+def test_every_command_has_a_description_plain_text_and_one_placeholder_per_path_kind():
+    from femld.cli import build_parser
+    from femld.cli.common import OUTPUTS
+
+    parser = build_parser()
+    for name, sub in parser.commands.items():
+        assert sub.description, f"femld {name} has no description"
+        assert "``" not in sub.format_help(), f"femld {name} --help shows reST markup"
+        for attr, _, kind in OUTPUTS.get(name, []):
+            (action,) = [a for a in sub._actions if a.dest == attr]
+            assert action.metavar == ("DIR" if kind == "dir" else "FILE"), (name, attr)

@@ -86,7 +86,20 @@ def build_parser() -> argparse.ArgumentParser:
     add_network_commands(sub)
     add_rheology_command(sub)
     p.commands = sub.choices  # name -> the subcommand's parser (its usage answers its errors)
+    _one_style(p.commands)
     return p
+
+
+def _one_style(commands: dict) -> None:
+    """One placeholder per kind of output path (``DIR``, ``FILE``) and plain text in every
+    description (docstrings' reST markup stripped), whichever module added the command."""
+    for name, parser in commands.items():
+        kinds = {attr: kind for attr, _, kind in OUTPUTS.get(name, [])}
+        for action in parser._actions:
+            if action.dest in kinds and action.option_strings:
+                action.metavar = "DIR" if kinds[action.dest] == "dir" else "FILE"
+        if parser.description:
+            parser.description = parser.description.replace("``", "")
 
 
 def main(argv: list[str] | None = None) -> int:

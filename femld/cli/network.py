@@ -250,9 +250,11 @@ def _periodic_scene(spec, run: dict) -> Scene:
 
 
 def add_network_commands(sub) -> None:
+    text = "generate a network scene: mikado (random), lattice (triangular) or paper (Fig. 5)"
     n = sub.add_parser(
         "network",
-        help="generate a network scene: mikado (random), lattice (triangular) or paper (Fig. 5)",
+        help=text,
+        description=text + "; writes the scene YAML (--periodic: a Lees-Edwards cell)",
     )
     n.add_argument("kind", choices=["mikado", "lattice", "paper"])
     n.add_argument("-o", "--out", required=True, help="scene YAML to write")
@@ -291,9 +293,11 @@ def add_network_commands(sub) -> None:
     n.add_argument("--quiet", action="store_true")
     n.set_defaults(fn=cmd_network)
 
+    text = "strain sweep of a network scene under simple shear: gamma, tau, sem, Afn"
     s = sub.add_parser(
         "shear",
-        help="strain sweep of a network scene under simple shear: gamma, tau, sem, Afn",
+        help=text,
+        description=text + "; writes DIR/shear.csv and DIR/shear.json",
     )
     s.add_argument("scene")
     s.add_argument(
