@@ -167,3 +167,14 @@ def test_every_command_has_a_description_plain_text_and_one_placeholder_per_path
         for attr, _, kind in OUTPUTS.get(name, []):
             (action,) = [a for a in sub._actions if a.dest == attr]
             assert action.metavar == ("DIR" if kind == "dir" else "FILE"), (name, attr)
+
+
+def test_a_large_generated_network_is_reported_with_its_size(tmp_path, capsys, monkeypatch):
+    import femld.cli.network as net
+
+    monkeypatch.setattr(net, "LARGE_NETWORK", 50)
+    out = tmp_path / "n.yaml"
+    assert main(["network", "mikado", "-o", str(out), "--quiet"]) == 0
+    err = capsys.readouterr().err
+    assert "femld: warning: the generated network has" in err and "more than 50" in err
+    assert out.exists()

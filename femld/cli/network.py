@@ -32,6 +32,7 @@ import numpy as np
 
 from ..errors import SceneError
 from ..scene import Scene
+from .common import _warn
 
 __all__ = ["add_network_commands", "parse_strains"]
 
@@ -87,6 +88,10 @@ def _material(args):
     from ..scene import Material
 
     return Material(EI=args.EI, EA=args.EA)
+
+
+#: a generated network above this many elements is reported before it is written
+LARGE_NETWORK = 10_000
 
 
 def _finish(args, spec):
@@ -183,11 +188,19 @@ def cmd_network(args) -> int:
         scene = scene.model_copy(update={"observe": [*scene.observe, nonaff]})
     else:
         scene = Scene(model=spec, observe=["shear_force", "shear_stress", "nonaffinity"])
+    stats = network_stats(spec)
+    if stats.n_elements > LARGE_NETWORK:
+        _warn(
+            f"the generated network has {stats.n_elements} elements and "
+            f"{len(spec.crosslinks)} crosslinks (more than {LARGE_NETWORK}): its runs cost in "
+            "proportion, and a long filament wraps a small periodic cell many times; check "
+            "--box, --length and --filaments (writing it anyway)"
+        )
     out = Path(args.out)
     out.parent.mkdir(parents=True, exist_ok=True)
     out.write_text(_header(scene, args) + scene.to_yaml())
     if not args.quiet:
-        print(network_stats(spec))
+        print(stats)
         print(f"scene: {out}")
     return 0
 
