@@ -30,15 +30,32 @@ def build_integrator(model, spec: IntegratorSpec):
     return cls.from_spec(model, spec)
 
 
-def _require(scene: Scene, what: str):
+def _require(scene: Scene, what: str, model=None):
+    """The scene's ``what`` section, or a ModelError with an example that works: with the
+    model at hand, the integrator example is the one femld would pick for it (``metropolis``
+    with a bath on the nonlinear path, ``implicit`` otherwise) at its recommended dt."""
     val = getattr(scene, what)
     if val is None:
         example = {
-            "integrator": "integrator: {type: euler-maruyama, dt: 1.0e-9}",
+            "integrator": "integrator: {type: implicit, dt: ...}",
             "run": "run: {t_end: 1.0e-3, ensemble: 16, seed: 1}",
         }[what]
+        if what == "integrator" and model is not None:
+            example = _integrator_example(model)
         raise ModelError(f"the scene has no '{what}' section; add e.g. `{example}`")
     return val
+
+
+def _integrator_example(model) -> str:
+    from .timestep import recommend_dt
+
+    kind = "metropolis" if model.bath is not None and not model.linear else "implicit"
+    theta = registry.integrators.get(kind).default_theta
+    try:
+        dt, _ = recommend_dt(model, kind, 0.01, theta)
+    except (ModelError, ValueError, ArithmeticError):
+        return f"integrator: {{type: {kind}, dt: ...}}"
+    return f"integrator: {{type: {kind}, dt: {dt:.3g}}}"
 
 
 def check_accuracy(accuracy: float, flag: str = "accuracy") -> float:
@@ -95,7 +112,7 @@ def build_simulation(
 
     model = scene.compile() if model is None else model
     if integrator is None:
-        integrator = build_integrator(model, _require(scene, "integrator"))
+        integrator = build_integrator(model, _require(scene, "integrator", model))
     run = _require(scene, "run") if run is None else run
     observe = scene.observe if observe is None else observe
     return Simulation(

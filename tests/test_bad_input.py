@@ -711,3 +711,21 @@ def test_an_output_path_where_nothing_can_be_created_is_refused_in_plain_words(t
     )
     refused(code, err, "--checkpoint /proc/femld-x.npz: nothing can be created under /proc")
     assert ".samples" not in err and not (tmp_path / "o").exists()
+
+
+def test_a_scene_without_an_integrator_gets_advice_that_runs(tmp_path, capsys):
+    """The example in the message is the integrator femld would pick, at its recommended dt:
+    pasted into the scene, it runs."""
+    import re
+
+    d = yaml.safe_load(
+        (Path(__file__).resolve().parents[1] / "examples" / "first_run.yaml").read_text()
+    )
+    d.pop("integrator")
+    d["run"].update(t_end=2e-3, burn_in=0.0, ensemble=4)
+    code, _, err = cli(capsys, "run", write(tmp_path, d), "--out", tmp_path / "o")
+    refused(code, err, "the scene has no 'integrator' section", "type: metropolis")
+    m = re.search(r"`integrator: \{type: (\S+), dt: ([0-9.e+-]+)\}`", err)
+    d["integrator"] = {"type": m.group(1), "dt": float(m.group(2))}
+    code, _, err = cli(capsys, "run", write(tmp_path, d), "--out", tmp_path / "o", "--quiet")
+    assert code == 0, err
