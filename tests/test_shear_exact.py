@@ -169,3 +169,59 @@ def test_bad_network_run_option_is_named(tmp_path, capsys):
     assert rc == 2
     err = capsys.readouterr().err
     assert "--steps 0" in err and "positive" in err and "Traceback" not in err
+
+
+def test_an_interrupted_cli_sweep_keeps_its_levels_and_resumes_to_the_same_numbers(
+    tmp_path, monkeypatch, capsys
+):
+    """SIGINT in the second thermal level: exit 130, shear.json holds the first level marked
+    ``"complete": false``; ``--resume`` runs the others, and the table equals the
+    uninterrupted sweep's bitwise (each level has its own seed; the athermal continuation is
+    recomputed)."""
+    import femld.networks.shear as shear_mod
+    from femld.cli import main
+    from femld.scene import Scene
+
+    scene = paper_scene(small_network(), tstar=0.2, steps=8, ensemble=2, seed=1)
+    path = tmp_path / "net.yaml"
+    path.write_text(scene.to_yaml())
+    args = ["shear", str(path), "--strains", "1e-3,0.01,0.05", "--quiet"]
+    assert main([*args, "--out", str(tmp_path / "whole")]) == 0
+
+    real, calls = shear_mod._thermal_level, []
+
+    def interrupted(scene, model, i, *rest, **kw):
+        calls.append(i)
+        if i == 1:
+            raise KeyboardInterrupt
+        return real(scene, model, i, *rest, **kw)
+
+    monkeypatch.setattr(shear_mod, "_thermal_level", interrupted)
+    out = tmp_path / "cut"
+    assert main([*args, "--out", str(out)]) == 130
+    err = capsys.readouterr().err
+    assert "1 of 3 thermal levels are kept" in err and "--resume" in err
+    part = json.loads((out / "shear.json").read_text())
+    assert part["meta"]["complete"] is False and part["meta"]["thermal_done"] == [0]
+    assert np.isfinite(part["points"][0]["tau"]) and np.isnan(part["points"][1]["tau"])
+
+    monkeypatch.setattr(shear_mod, "_thermal_level", real)
+    calls.clear()
+    assert main([*args, "--out", str(out), "--resume"]) == 0
+    whole = json.loads((tmp_path / "whole" / "shear.json").read_text())
+    again = json.loads((out / "shear.json").read_text())
+    assert again["meta"]["complete"] is True and again["meta"]["thermal_done"] == [0, 1, 2]
+    skip = {"wall_s"}
+    for a, b in zip(whole["points"], again["points"], strict=True):
+        assert {k: v for k, v in a.items() if k not in skip} == {
+            k: v for k, v in b.items() if k not in skip
+        }
+    d = scene.to_dict()
+    d["run"]["seed"] = 2  # another scene: its partial table is not this one's
+    (tmp_path / "other.yaml").write_text(Scene.model_validate(d).to_yaml())
+    monkeypatch.setattr(shear_mod, "_thermal_level", interrupted)
+    assert main([*args, "--out", str(tmp_path / "cut2")]) == 130
+    monkeypatch.setattr(shear_mod, "_thermal_level", real)
+    other = ["shear", str(tmp_path / "other.yaml"), "--strains", "1e-3,0.01,0.05", "--quiet"]
+    assert main([*other, "--out", str(tmp_path / "cut2"), "--resume"]) == 2
+    assert "partial sweep of another scene" in capsys.readouterr().err

@@ -58,20 +58,56 @@ def parse_strains(text: str) -> list[float]:
 
 
 def cmd_shear(args) -> int:
-    from ..networks.shear import strain_sweep
+    import hashlib
+
+    from ..networks.shear import ShearTable, strain_sweep
 
     scene = Scene.from_yaml(Path(args.scene)) if Path(args.scene).exists() else None
     if scene is None:
         raise SceneError(f"scene file {args.scene!r} does not exist")
     strains = parse_strains(args.strains)
     thermal = not args.athermal_only
-    table = strain_sweep(
-        scene, strains, thermal=thermal, athermal=not args.no_athermal, progress=not args.quiet
-    )
     out = Path(args.out)
-    out.mkdir(parents=True, exist_ok=True)
-    (out / "shear.csv").write_text(table.to_csv())
-    (out / "shear.json").write_text(table.to_json() + "\n")
+    fingerprint = hashlib.sha256(scene.to_json().encode()).hexdigest()[:16]
+    done = None
+    if args.resume:
+        done = _partial_table(out, fingerprint, ShearTable)
+
+    def write(table) -> None:
+        """shear.csv and shear.json of the table so far, each replaced atomically."""
+        table.meta["scene_fingerprint"] = fingerprint
+        out.mkdir(parents=True, exist_ok=True)
+        for name, text in (("shear.csv", table.to_csv()), ("shear.json", table.to_json() + "\n")):
+            tmp = out / (name + ".tmp")
+            tmp.write_text(text)
+            tmp.replace(out / name)
+
+    written = []
+
+    def keep(table) -> None:
+        write(table)
+        written.append(len(table.meta["thermal_done"]))
+
+    try:
+        table = strain_sweep(
+            scene,
+            strains,
+            thermal=thermal,
+            athermal=not args.no_athermal,
+            progress=not args.quiet,
+            done=done,
+            on_level=keep,
+        )
+    except KeyboardInterrupt:
+        kept = written[-1] if written else 0
+        print(
+            f"femld: the sweep was interrupted; {kept} of {len(strains)} thermal levels are kept "
+            f'in {out / "shear.json"} ("complete": false); `femld shear {args.scene} '
+            f"--strains {args.strains} --out {args.out} --resume` runs the others",
+            file=sys.stderr,
+        )
+        raise
+    write(table)
     for w in table.meta["warnings"]:  # also under --quiet: they qualify the numbers written
         print(f"femld: warning: {w}", file=sys.stderr)
     if not args.quiet:
@@ -82,6 +118,23 @@ def cmd_shear(args) -> int:
             )
         print(f"table: {out / 'shear.csv'}, {out / 'shear.json'}")
     return 0
+
+
+def _partial_table(out: Path, fingerprint: str, table_cls):
+    """The interrupted sweep's table in ``out`` to resume (None when there is none to resume:
+    no table, or a complete one, which is then run again)."""
+    path = out / "shear.json"
+    if not path.exists():
+        return None
+    table = table_cls.from_json(path.read_text())
+    if table.meta.get("complete", True):
+        return None
+    if table.meta.get("scene_fingerprint") != fingerprint:
+        raise SceneError(
+            f"--resume: {path} is the partial sweep of another scene (its fingerprint differs "
+            "from this scene's); resume with the scene it ran, or give another --out"
+        )
+    return table
 
 
 def _material(args):
@@ -319,5 +372,10 @@ def add_network_commands(sub) -> None:
     s.add_argument("--out", required=True, help="output directory (shear.csv, shear.json)")
     s.add_argument("--athermal-only", action="store_true", help="zero temperature only")
     s.add_argument("--no-athermal", action="store_true", help="skip the zero-temperature column")
+    s.add_argument(
+        "--resume",
+        action="store_true",
+        help="continue the interrupted sweep in DIR (its finished levels are kept as written)",
+    )
     s.add_argument("--quiet", action="store_true")
     s.set_defaults(fn=cmd_shear)

@@ -34,8 +34,8 @@ import csv
 import io
 import json
 import time
-from collections.abc import Sequence
-from dataclasses import asdict, dataclass, field
+from collections.abc import Callable, Sequence
+from dataclasses import asdict, dataclass, field, replace
 from typing import Any
 
 import numpy as np
@@ -484,6 +484,8 @@ def strain_sweep(
     zero_variance: bool = True,
     max_refinements: int = 2,
     progress: bool = False,
+    done: ShearTable | None = None,
+    on_level: Callable[[ShearTable], None] | None = None,
 ) -> ShearTable:
     r"""Shear stress and non-affinity over a list of strains, with and without noise.
 
@@ -528,6 +530,14 @@ def strain_sweep(
         step divided by 4 (and ``sample_every`` multiplied by 4), up to this many times;
         ``ShearPoint.dt`` records the step that was used, and a level that diverges at every
         step stays NaN.
+    done : ShearTable, optional
+        The partial table of an interrupted sweep of the same scene and strains (``meta
+        ["complete"]`` False): its finished thermal levels (``meta["thermal_done"]``) are
+        taken as they are, the others run.  Each level has its own seed (``run.seed + i``) and
+        the athermal continuation is recomputed, so the result is the uninterrupted sweep's.
+    on_level : callable, optional
+        Called with the table so far (``meta["complete"]`` False) after every thermal level:
+        the command line writes it, so an interrupt keeps the finished levels.
 
     Returns
     -------
@@ -580,8 +590,34 @@ def strain_sweep(
                 p.afn_athermal = afn
             equilibria[k] = q
         athermal_wall = time.perf_counter() - t0
+    thermal_done: list[int] = []
+    if done is not None:
+        _check_resumable(done, strains)
+        for i in done.meta.get("thermal_done", []):
+            for f in THERMAL_FIELDS:
+                setattr(points[i], f, getattr(done.points[i], f))
+            thermal_done.append(i)
+        warnings += [w for w in done.meta.get("warnings", []) if w not in warnings]
+
+    def snapshot(complete: bool) -> ShearTable:
+        return _table(
+            scene,
+            points,
+            G0,
+            H,
+            warnings,
+            use_zv,
+            athermal_wall,
+            thermal,
+            complete,
+            sorted(thermal_done),
+            strains,
+        )
+
     if thermal:
         for i, p in enumerate(points):
+            if i in thermal_done:
+                continue
             t0 = time.perf_counter()
             model = _model(scene.model, p.gamma)
             extra = []
@@ -603,6 +639,9 @@ def strain_sweep(
                     f"gamma = {p.gamma:g}: the thermal run diverged down to dt = {dt:.3g}; "
                     "its columns are NaN"
                 )
+                thermal_done.append(i)
+                if on_level is not None:
+                    on_level(snapshot(False))
                 continue
             obs = res.summary["observables"]
             s = obs[_stress_key(model)]
@@ -625,14 +664,42 @@ def strain_sweep(
                     "recommends one) and raise the step count"
                 )
             p.afn = float(_nonaffinity(model, mean.mean[None, :])[0])
+            thermal_done.append(i)
+            if on_level is not None:
+                on_level(snapshot(False))
+    return snapshot(True)
+
+
+#: the columns a thermal level fills (taken over from an interrupted sweep's table)
+THERMAL_FIELDS = (
+    "tau", "tau_sem", "afn", "tau_zv", "tau_zv_sem", "acceptance", "force", "force_sem",
+    "force_zv", "force_zv_sem", "n_samples", "wall_s", "dt", "start",
+)  # fmt: skip
+
+
+def _check_resumable(done: ShearTable, strains: list[float]) -> None:
+    gammas = [p.gamma for p in done.points]
+    if gammas != strains:
+        raise ModelError(
+            f"the partial sweep to resume has strains {gammas}, this one {strains}; resume with "
+            "the same --strains, or start a new sweep in another --out"
+        )
+
+
+def _table(scene, points, G0, H, warnings, use_zv, athermal_wall, thermal, complete,
+           thermal_done, strains) -> ShearTable:  # fmt: skip
+    """The sweep's table, finished (``complete``) or so far."""
     starts = sorted({p.start for p in points if p.start is not None})
     meta = {
         # what the thermal runs started from (their summaries' "start"); None without any
         "start": starts[0] if len(starts) == 1 else (starts or None),
         "estimator": "zero-variance" if use_zv else "plain",
-        "warnings": warnings,
+        "warnings": list(warnings),
         "athermal_wall_s": athermal_wall,
         "thermal_wall_s": float(sum(p.wall_s for p in points)),
+        "complete": bool(complete),
+        "thermal_done": list(thermal_done) if thermal else [],
+        "strains": list(strains),
     }
     if thermal:
         meta.update(
@@ -640,7 +707,7 @@ def strain_sweep(
             run=scene.run.model_dump(),
             bath=scene.model.bath.model_dump(),
         )
-    return ShearTable(points=points, G0=G0, H=H, meta=meta)
+    return ShearTable(points=[replace(p) for p in points], G0=G0, H=H, meta=meta)
 
 
 def differential_modulus(table: ShearTable) -> tuple[np.ndarray, np.ndarray]:
