@@ -293,3 +293,44 @@ def test_rheology_cli_subtraction_flag(tmp_path, capsys):
     assert js["subtraction"] is True and js["rows"][0]["G_storage_sem"] > 0
     assert femld_cli([*args, "--burn-in", "-1", "--out", str(out)]) == 2
     assert "--burn-in" in capsys.readouterr().err
+
+
+def test_an_interrupted_rheology_run_keeps_its_finished_frequencies(tmp_path, monkeypatch, capsys):
+    """SIGINT during the third frequency: exit 130, moduli.* hold the two finished ones
+    (``"complete": false``), with the steps per cycle and members each actually used."""
+    import femld.networks.rheology as rheo
+
+    p = tmp_path / "lat.yaml"
+    p.write_text(lattice_scene().to_yaml())
+    real, count = rheo._driven_step, []
+
+    def stop_in_the_third(model, integ, *a, **kw):
+        count.append(1)
+        if len(count) > 2 * 2 * 16 + 3:  # two frequencies of 2 cycles x 16 steps, then 3 steps
+            raise KeyboardInterrupt
+        return real(model, integ, *a, **kw)
+
+    monkeypatch.setattr(rheo, "_driven_step", stop_in_the_third)
+    out = tmp_path / "out"
+    args = ["rheology", str(p), "--omega", "0.1:10:3", "--amplitude", "1e-4", "--cycles", "1"]
+    args += ["--transient", "1", "--steps-per-cycle", "16", "--out", str(out), "--quiet"]
+    assert femld_cli(args) == 130
+    assert "interrupted after 2 of 3 frequencies" in capsys.readouterr().err
+    js = json.loads((out / "moduli.json").read_text())
+    assert js["complete"] is False and len(js["rows"]) == 2
+    assert [q["steps_per_cycle"] for q in js["points"]] == [16, 16]
+    assert all(q["members"] == 1 for q in js["points"])
+
+
+def test_a_frequency_the_scene_dt_resolves_in_few_steps_runs_with_a_finer_step():
+    """Fewer than MIN_STEPS_PER_CYCLE steps per cycle are never written as a result: that
+    point runs at 2 pi / (omega 16), and the warning says so."""
+    from femld.networks.rheology import MIN_STEPS_PER_CYCLE
+
+    sc = lattice_scene(integrator={"type": "implicit", "dt": 0.1, "theta": 0.5})
+    w = 2 * math.pi / (0.1 * 4)  # 4 steps per cycle at the scene's dt
+    t = oscillatory_moduli(sc, [w], 1e-4, cycles=1, transient=1)
+    (pt,) = t.info["points"]
+    assert pt["steps_per_cycle"] == MIN_STEPS_PER_CYCLE == 16
+    assert pt["dt"] == pytest.approx(2 * math.pi / (w * 16))
+    assert any("gives 4 steps per cycle; run with 16" in x for x in t.info["warnings"])

@@ -51,18 +51,37 @@ def cmd_rheology(args) -> int:
                 "scene; use --method oscillatory for this one"
             )
     table = None
+    kept: list[int] = []
+    title = f"{path.name}: G', G'' (error bars: 1 SE)"
+
+    def keep(partial) -> None:
+        """Write the frequencies finished so far (info complete: false)."""
+        partial.info["scene"] = str(path)
+        partial.write(args.out, title=title + " (partial)")
+        kept.append(len(partial.rows()))
+
     if args.method in ("oscillatory", "both"):
-        table = oscillatory_moduli(
-            scene,
-            omegas,
-            args.amplitude,
-            cycles=args.cycles,
-            transient=args.transient,
-            steps_per_cycle=args.steps_per_cycle,
-            progress=progress,
-            subtraction=args.subtraction,
-            burn_in=args.burn_in,
-        )
+        try:
+            table = oscillatory_moduli(
+                scene,
+                omegas,
+                args.amplitude,
+                cycles=args.cycles,
+                transient=args.transient,
+                steps_per_cycle=args.steps_per_cycle,
+                progress=progress,
+                subtraction=args.subtraction,
+                burn_in=args.burn_in,
+                on_point=keep,
+            )
+        except KeyboardInterrupt:
+            n = kept[-1] if kept else 0
+            print(
+                f"femld: interrupted after {n} of {len(omegas)} frequencies; they are kept in "
+                f'{Path(args.out) / "moduli.json"} ("complete": false)',
+                file=sys.stderr,
+            )
+            raise
     if args.method in ("green-kubo", "both"):
         gk = green_kubo_moduli(scene, omegas, every=args.every, progress=progress)
         table = gk if table is None else table.extend(gk)
@@ -77,7 +96,8 @@ def cmd_rheology(args) -> int:
             "G_loss": ex.imag.tolist(),
         }
     table.info["scene"] = str(path)
-    paths = table.write(args.out, title=f"{path.name}: G', G'' (error bars: 1 SE)")
+    table.info["complete"] = True
+    paths = table.write(args.out, title=title)
     for w in table.info.get("warnings", []):
         print(f"femld: warning: {w}", file=sys.stderr)
     if not args.quiet:

@@ -67,6 +67,10 @@ __all__ = [
     "COLUMNS",
 ]
 
+#: a frequency is run with at least this many steps per cycle (finer than the scene's dt if need
+#: be): fewer leave the moduli meaningless
+MIN_STEPS_PER_CYCLE = 16
+
 COLUMNS = ("omega", "G_storage", "G_loss", "G_storage_sem", "G_loss_sem", "method")
 
 
@@ -263,8 +267,14 @@ def oscillatory_moduli(
     burn_in: float = 0.0,
     burn_in_steps: int = 200,
     start: np.ndarray | None = None,
+    on_point: Callable[[ModuliTable], None] | None = None,
 ) -> ModuliTable:
     """G', G'' from imposed ``gamma_0 sin(omega t)`` (see the module docstring).
+
+    ``on_point`` is called with the table so far (``info["complete"]`` False) after every
+    frequency: the command line writes it, so an interrupt keeps the finished frequencies.
+    ``info["points"]`` records, per frequency, the steps per cycle, the step and the members
+    actually used.
 
     ``subtraction=True`` runs every member twice from the same state with the same noise,
     driven by ``+gamma_0`` and ``-gamma_0``, and projects ``(s_+ - s_-) / 2`` (the subtraction
@@ -328,15 +338,40 @@ def oscillatory_moduli(
     B = 1 if run is None else int(run.ensemble)
     seed = 0 if run is None else int(run.seed)
     table = ModuliTable()
+    points: list[dict] = []
+    unit = None
+
+    def info(complete: bool) -> dict:
+        return {
+            "amplitude": amplitude,
+            "cycles": cycles,
+            "transient": transient,
+            "steps_per_cycle": steps_per_cycle,
+            "min_steps_per_cycle": MIN_STEPS_PER_CYCLE,
+            "ensemble": B,
+            "subtraction": bool(subtraction),
+            "burn_in": burn_in,
+            "stress_unit": unit,
+            "warnings": list(warns),
+            "points": list(points),
+            "complete": complete,
+        }
+
     for k, w in enumerate(omegas):
         model = scene.compile()
         _check_model(model)
         s_of, V, unit = conjugate_stress(model)
         g_start = model.imposed_strain
-        # steps_per_cycle steps per period, but no step finer than the scene's dt
-        N = max(2, min(int(steps_per_cycle), math.floor(2 * math.pi / (w * spec.dt))))
-        if N < 16:
-            warns.append(f"omega = {w:.4g}: only {N} steps per cycle at dt = {spec.dt:g}")
+        # steps_per_cycle steps per period, but no step finer than the scene's dt unless that
+        # leaves fewer than MIN_STEPS_PER_CYCLE: such a point is run with the finer step (an
+        # implicit step is stable at any size; a cycle of 3 steps gave G' = -7360 +/- 34800)
+        N = min(int(steps_per_cycle), math.floor(2 * math.pi / (w * spec.dt)))
+        if N < MIN_STEPS_PER_CYCLE:
+            warns.append(
+                f"omega = {w:.4g}: the scene's dt = {spec.dt:g} gives {N} steps per cycle; run "
+                f"with {MIN_STEPS_PER_CYCLE} (dt = {2 * math.pi / (w * MIN_STEPS_PER_CYCLE):.3g})"
+            )
+            N = MIN_STEPS_PER_CYCLE
         dt = 2 * math.pi / (w * N)
         integ = build_integrator(model, spec.model_copy(update={"dt": dt}))
         q0 = None
@@ -421,24 +456,19 @@ def oscillatory_moduli(
         else:
             se = (0.0, 0.0)
         table.add(w, Gp_m.mean(), Gpp_m.mean(), se[0], se[1], "oscillatory")
+        points.append({"omega": float(w), "steps_per_cycle": N, "dt": dt, "members": B})
+        if on_point is not None:
+            on_point(_with_info(table, info(False)))
         if progress:
             progress(
                 f"omega = {w:.4g}: G' = {Gp_m.mean():.5g}, G'' = {Gpp_m.mean():.5g} "
                 f"({N} steps/cycle, {transient}+{cycles} cycles, {B} member(s))"
             )
-    table.info.update(
-        {
-            "amplitude": amplitude,
-            "cycles": cycles,
-            "transient": transient,
-            "steps_per_cycle": steps_per_cycle,
-            "ensemble": B,
-            "subtraction": bool(subtraction),
-            "burn_in": burn_in,
-            "stress_unit": unit,
-            "warnings": warns,
-        }
-    )
+    return _with_info(table, info(True))
+
+
+def _with_info(table: ModuliTable, info: dict) -> ModuliTable:
+    table.info.update(info)
     return table
 
 
