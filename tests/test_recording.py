@@ -554,3 +554,32 @@ def test_replay_summary_with_sparser_recording(tmp_path):
     s = replay_summary(load(tmp_path / "a.rrd"))
     assert s["observables"]["midpoint_w2"]["n_samples"] == 11
     assert res.summary["observables"]["midpoint_w2"]["n_samples"] == 21
+
+
+def test_an_interrupted_resume_says_its_summary_covers_the_resumed_part(tmp_path, monkeypatch):
+    """SIGINT during ``femld resume``: exit 130, and the partial summary names the part it
+    covers (from the checkpoint's step on), not the whole run."""
+    from femld.simulation import Simulation
+
+    ck = _ck(tmp_path)  # checkpoint at step 50
+    real = Simulation._run
+
+    def interrupted(self, state):
+        calls = {"n": 0}
+        advance = self.integrator.advance
+
+        def stop(st, n):
+            calls["n"] += 1
+            if calls["n"] > 2:
+                raise KeyboardInterrupt
+            return advance(st, n)
+
+        self.integrator.advance = stop
+        return real(self, state)
+
+    monkeypatch.setattr(Simulation, "_run", interrupted)
+    out = tmp_path / "o"
+    assert femld_cli(["resume", str(ck), "--out", str(out), "--quiet"]) == 130
+    s = json.loads((out / "summary.json").read_text())
+    assert s["covers"]["part"] == "resumed" and s["covers"]["from_step"] == 50
+    assert "from step 50 on only" in s["covers"]["note"] and "error" in s

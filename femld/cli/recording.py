@@ -168,6 +168,7 @@ def cmd_resume(args) -> int:
             args.checkpoint, rerun=rerun, rerun_every=args.rerun_every, progress=not args.quiet
         )
     except Interrupted as e:
+        e.result.summary["covers"] = _resumed_part(ck.step, e.result.summary)
         return _interrupted(
             e,
             Path(out),
@@ -177,7 +178,8 @@ def cmd_resume(args) -> int:
             "again to go on",
         )
     except NonFiniteError as e:
-        dest = _write_summary(Path(out), {**e.result.summary, "error": str(e)})
+        covers = _resumed_part(ck.step, e.result.summary)
+        dest = _write_summary(Path(out), {**e.result.summary, "error": str(e), "covers": covers})
         print(
             f"femld: {e}\n  partial summary (resumed part only) written to {dest}", file=sys.stderr
         )
@@ -191,6 +193,18 @@ def cmd_resume(args) -> int:
         _print_obs(s)
         print(f"summary: {dest}")
     return 0
+
+
+def _resumed_part(step0: int, summary: dict) -> dict:
+    """What a partial summary of a resumed run covers: the samples from the checkpoint's step
+    on, not the run's start (those are in the summary the first part wrote, now replaced)."""
+    return {
+        "part": "resumed",
+        "from_step": int(step0),
+        "to_step": int(summary.get("steps", step0)),
+        "note": f"averages over the samples from step {int(step0)} on only (the run was "
+        "resumed there from its checkpoint); resume the checkpoint again for the whole run",
+    }
 
 
 #: file types ``femld plot --out`` writes (matplotlib's savefig formats)
