@@ -334,3 +334,15 @@ def test_a_frequency_the_scene_dt_resolves_in_few_steps_runs_with_a_finer_step()
     assert pt["steps_per_cycle"] == MIN_STEPS_PER_CYCLE == 16
     assert pt["dt"] == pytest.approx(2 * math.pi / (w * 16))
     assert any("gives 4 steps per cycle; run with 16" in x for x in t.info["warnings"])
+
+
+def test_a_green_kubo_run_short_against_tau_1_is_marked_unresolved():
+    bath = ThermalBath(kT=1e-3, xi=1.0, noise="consistent")
+    sc = lattice_scene(
+        bath, {"type": "metropolis", "dt": 0.002}, {"t_end": 0.4, "ensemble": 2, "seed": 3}
+    )
+    gk = green_kubo_moduli(sc, [10.0], every=1)
+    info = gk.info["green_kubo"]
+    assert info["resolved"] is False and info["t_run"] < 4 * info["tau_1"]
+    (w,) = gk.info["warnings"]
+    assert "marked unresolved" in w and "tau_1" in w and "run longer" in w

@@ -70,6 +70,11 @@ __all__ = [
 #: a frequency is run with at least this many steps per cycle (finer than the scene's dt if need
 #: be): fewer leave the moduli meaningless
 MIN_STEPS_PER_CYCLE = 16
+#: Green-Kubo needs a run of this many slowest relaxation times (its stress variance term is
+#: taken about the run's own mean, which absorbs the slow modes of a shorter run) and a
+#: correlation window of at least GK_WINDOW_TAU of them; points outside are marked unresolved
+GK_RUN_TAU = 4.0
+GK_WINDOW_TAU = 1.0
 
 COLUMNS = ("omega", "G_storage", "G_loss", "G_storage_sem", "G_loss_sem", "method")
 
@@ -99,7 +104,10 @@ class ModuliTable:
     def extend(self, other: ModuliTable) -> ModuliTable:
         for k in COLUMNS:
             getattr(self, k).extend(getattr(other, k))
+        warns = self.info.get("warnings", []) + other.info.get("warnings", [])
         self.info.update(other.info)
+        if warns:
+            self.info["warnings"] = warns
         return self
 
     def rows(self, method: str | None = None) -> list[dict]:
@@ -655,6 +663,23 @@ def green_kubo_moduli(
     wts = np.full(m + 1, tau)
     wts[0] = wts[-1] = 0.5 * tau
     table = ModuliTable()
+    # the correlation window must hold the stress's slowest relaxation: a truncated tail is a
+    # bias no error bar shows (t_run = 8.2e-4 against tau_1 = 3.7e-3 gave G' 4.7x too large)
+    from ..timestep import slowest_relaxation_time
+
+    tau_1 = slowest_relaxation_time(model)
+    warns = []
+    resolved = tau_1 is None or (T >= GK_RUN_TAU * tau_1 and m * tau >= GK_WINDOW_TAU * tau_1)
+    if not resolved:
+        warns.append(
+            f"green-kubo: the run (t_run = {T:.3g}, {T / tau_1:.3g} tau_1) or its correlation "
+            f"window (t_max = {m * tau:.3g}, {m * tau / tau_1:.3g} tau_1) is short against the "
+            f"slowest relaxation time tau_1 = {tau_1:.3g} (needed: {GK_RUN_TAU:g} and "
+            f"{GK_WINDOW_TAU:g} tau_1): the stress variance and the correlation tail miss the "
+            "slow modes, a bias no error bar shows, so these moduli are marked unresolved; run "
+            f"longer (t_run >= {max(GK_RUN_TAU, 4 * GK_WINDOW_TAU) * tau_1:.3g} with the default "
+            "window t_run / 4)"
+        )
     for w in omegas:
         ker = np.exp(-1j * w * lags) * wts
         Gs = born - (V / kT) * acf[0] + 1j * w * (V / kT) * (ker @ acf[: m + 1])
@@ -671,8 +696,11 @@ def green_kubo_moduli(
                 "ensemble": B,
                 "born_term": float(born.mean()),
                 "stress_variance_term": float((V / kT) * acf[0].mean()),
+                "tau_1": tau_1,
+                "resolved": bool(resolved),
             },
             "stress_unit": unit,
+            "warnings": warns,
         }
     )
     return table
