@@ -204,8 +204,14 @@ def solve_scene(
     return q, summary
 
 
-def validate_scene(scene: Scene) -> list[str]:
-    """Lines describing what the scene would simulate (raises on a bad scene)."""
+def validate_scene(scene: Scene, progress=None) -> list[str]:
+    """Lines describing what the scene would simulate (raises on a bad scene).
+
+    ``progress(text)``, when given, is told each phase as it starts (compile, time scales,
+    the integrator's set-up with the exact sampler's pilot, the run checks): on a large network
+    these take seconds to minutes, and ``femld validate`` shows them on a terminal."""
+    say = progress or (lambda text: None)
+    say("compiling the model")
     model = scene.compile()
     lines = model.summary_lines()
     compile_observables(model, scene.observe)
@@ -215,6 +221,7 @@ def validate_scene(scene: Scene) -> list[str]:
 
     ts = None
     if model.n_red <= 3000:
+        say(f"time scales of {model.n_red} DOFs (dense eigensolve)")
         ts = time_scales(model)
         lines.append(
             f"time scales: tau_1 = {ts.tau_1:.6g} (slowest mode), explicit stability limit "
@@ -230,12 +237,15 @@ def validate_scene(scene: Scene) -> list[str]:
                     f"tau_1; {rule})"
                 )
     if scene.integrator is not None:
+        say(f"setting up integrator {scene.integrator.type} (a pilot of its proposal, if any)")
         integ = build_integrator(model, scene.integrator)
         lines += integ.describe()
         if scene.run is not None:
             from .resources import available_memory, check_run_memory, fmt_bytes
-            from .simulation import time_scale_warnings
+            from .simulation import check_run_length, time_scale_warnings
 
+            say("checking the run (length, memory, time scales)")
+            check_run_length(scene.run, integ.dt)
             n = max(1, int(round(scene.run.t_end / integ.dt)))
             lines.append(
                 f"run: {n} steps x ensemble {scene.run.ensemble} "

@@ -178,3 +178,15 @@ def test_a_large_generated_network_is_reported_with_its_size(tmp_path, capsys, m
     err = capsys.readouterr().err
     assert "femld: warning: the generated network has" in err and "more than 50" in err
     assert out.exists()
+
+
+def test_validate_tells_its_phases_and_checks_the_run_length():
+    import femld
+    from femld.api import validate_scene
+    from femld.errors import ModelError
+
+    d = filament_scene(n=4, dt=1e-4, t_end=1e-6, integrator="implicit")
+    phases = []
+    with pytest.raises(ModelError, match="shorter than one step"):
+        validate_scene(femld.Scene.model_validate(d), phases.append)
+    assert phases[0] == "compiling the model" and any("integrator" in p for p in phases)

@@ -140,7 +140,16 @@ def cmd_validate(args) -> int:
     from ..api import validate_scene
 
     scene = _load(args.scene)
-    lines = validate_scene(scene)  # every check first: "valid" only when all passed
+    tty = sys.stderr.isatty()
+
+    def progress(text: str) -> None:  # one line, overwritten, on a terminal only
+        print(f"\r\033[Kfemld validate: {text} ...", end="", file=sys.stderr, flush=True)
+
+    try:
+        lines = validate_scene(scene, progress if tty else None)  # every check first
+    finally:
+        if tty:
+            print("\r\033[K", end="", file=sys.stderr, flush=True)
     print(f"{args.scene}: valid")
     for line in lines:
         print("  " + line)
