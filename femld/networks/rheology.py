@@ -429,8 +429,11 @@ def oscillatory_moduli(
                     )
             except ConvergenceError as e:
                 raise ConvergenceError(
-                    f"oscillatory shear at omega = {w:.4g}, step {n + 1} of {n_total} (t = "
-                    f"{(n + 1) * dt:.4g}): {e}; lower integrator.dt or use tangent: per-member"
+                    f"oscillatory shear at omega = {w:.4g}, amplitude gamma_0 = {amplitude:g}, "
+                    f"step "
+                    f"{n + 1} of {n_total} (t = {(n + 1) * dt:.4g}): {e}; a smaller --amplitude "
+                    "keeps the drive in the linear regime the moduli describe; otherwise lower "
+                    "integrator.dt or use tangent: per-member"
                 ) from None
             if n + 1 > transient * N:
                 j = n + 1 - transient * N - 1
