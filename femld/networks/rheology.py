@@ -478,6 +478,32 @@ def oscillatory_moduli(
     return _with_info(table, info(True))
 
 
+def _gk_resolution(model, T: float, window: float) -> tuple[float | None, bool, list[str]]:
+    """Whether a Green-Kubo run of length ``T`` with correlation window ``window`` resolves the
+    stress's slowest relaxation ``tau_1``; a truncated tail or a variance taken about a short
+    run's own mean is a bias no error bar shows (t_run = 8.2e-4 against tau_1 = 3.7e-3 gave
+    G' 4.7x too large).  Returns ``(tau_1, resolved, warnings)``."""
+    from ..timestep import slowest_relaxation_time
+
+    tau_1 = slowest_relaxation_time(model)
+    resolved = tau_1 is None or (T >= GK_RUN_TAU * tau_1 and window >= GK_WINDOW_TAU * tau_1)
+    if resolved:
+        return tau_1, True, []
+    return (
+        tau_1,
+        False,
+        [
+            f"green-kubo: the run (t_run = {T:.3g}, {T / tau_1:.3g} tau_1) or its correlation "
+            f"window (t_max = {window:.3g}, {window / tau_1:.3g} tau_1) is short against the "
+            f"slowest relaxation time tau_1 = {tau_1:.3g} (needed: {GK_RUN_TAU:g} and "
+            f"{GK_WINDOW_TAU:g} tau_1): the stress variance and the correlation tail miss the "
+            "slow modes, a bias no error bar shows, so these moduli are marked unresolved; run "
+            f"longer (t_run >= {max(GK_RUN_TAU, 4 * GK_WINDOW_TAU) * tau_1:.3g} with the default "
+            "window t_run / 4)"
+        ],
+    )
+
+
 def _with_info(table: ModuliTable, info: dict) -> ModuliTable:
     table.info.update(info)
     return table
@@ -666,23 +692,7 @@ def green_kubo_moduli(
     wts = np.full(m + 1, tau)
     wts[0] = wts[-1] = 0.5 * tau
     table = ModuliTable()
-    # the correlation window must hold the stress's slowest relaxation: a truncated tail is a
-    # bias no error bar shows (t_run = 8.2e-4 against tau_1 = 3.7e-3 gave G' 4.7x too large)
-    from ..timestep import slowest_relaxation_time
-
-    tau_1 = slowest_relaxation_time(model)
-    warns = []
-    resolved = tau_1 is None or (T >= GK_RUN_TAU * tau_1 and m * tau >= GK_WINDOW_TAU * tau_1)
-    if not resolved:
-        warns.append(
-            f"green-kubo: the run (t_run = {T:.3g}, {T / tau_1:.3g} tau_1) or its correlation "
-            f"window (t_max = {m * tau:.3g}, {m * tau / tau_1:.3g} tau_1) is short against the "
-            f"slowest relaxation time tau_1 = {tau_1:.3g} (needed: {GK_RUN_TAU:g} and "
-            f"{GK_WINDOW_TAU:g} tau_1): the stress variance and the correlation tail miss the "
-            "slow modes, a bias no error bar shows, so these moduli are marked unresolved; run "
-            f"longer (t_run >= {max(GK_RUN_TAU, 4 * GK_WINDOW_TAU) * tau_1:.3g} with the default "
-            "window t_run / 4)"
-        )
+    tau_1, resolved, warns = _gk_resolution(model, T, m * tau)
     for w in omegas:
         ker = np.exp(-1j * w * lags) * wts
         Gs = born - (V / kT) * acf[0] + 1j * w * (V / kT) * (ker @ acf[: m + 1])
