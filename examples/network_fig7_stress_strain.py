@@ -37,12 +37,13 @@ PANELS = (
 ENSEMBLE = {"ATP-1.2um": 4}
 
 
-def sweep(material: str, cfg: dict, seed: int = 0, ensemble: int | None = None):
+def sweep(material: str, cfg: dict, seed: int = 0, ensemble: int | None = None, on_level=None):
+    """The strain sweep of one panel; ``on_level(table)`` sees the table after every level."""
     net = paper_network(material=material)
     tstar, steps, strains = 8.0, cfg["steps"], cfg["strains"]
     B = ensemble or cfg["ensemble"] * ENSEMBLE.get(material, 1)
     scene = paper_scene(net, tstar=tstar, steps=steps, ensemble=B, seed=seed)
-    table = strain_sweep(scene, strains)
+    table = strain_sweep(scene, strains, on_level=on_level)
     table.meta["tstar"] = tstar
     table.meta["ensemble"] = B
     return table
@@ -133,7 +134,10 @@ def main(argv=None):
             plot_panel(ax, table, title)
             print(f"{material}: re-plotted from {dest}")
             continue
-        table = sweep(material, cfg)
+        partial = out.with_suffix(f".{material}.partial.json")
+        # the levels finished so far, kept should the run be stopped (a panel takes hours)
+        table = sweep(material, cfg, on_level=lambda t, path=partial: path.write_text(t.to_json()))
+        partial.unlink(missing_ok=True)
         wall = time.perf_counter() - t0
         tr = plot_panel(ax, table, title)
         print(
