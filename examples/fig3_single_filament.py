@@ -132,7 +132,16 @@ def main(argv=None):
                 fmt="o" if j == 0 else "s",
                 color=f"C{j}",
                 capsize=3,
-                label=f"FEM-LD, {noise} noise (1 SE)" if k == 0 else None,
+                label=f"FEM-LD, {noise} noise (1 SE of the mean)" if k == 0 else None,
+            )
+            ax2.annotate(
+                f"{B}",
+                (x, (o["mean"] + o["sem"]) / theory),
+                xytext=(0, 3),
+                textcoords="offset points",
+                ha="center",
+                fontsize=7,
+                color=f"C{j}",
             )
             lo = min(lo, (o["mean"] - o["sem"]) / theory)
             hi = max(hi, (o["mean"] + o["sem"]) / theory)
@@ -145,7 +154,7 @@ def main(argv=None):
     ax2.minorticks_off()
     ax2.set_xlabel("elements n")
     ax2.set_ylabel(r"$\langle w(L/2)^2\rangle\,/\,(k_BT L^3/48EI)$")
-    ax2.set_title("(b) noise models vs exact values")
+    ax2.set_title("(b) noise models vs exact (numbers: filaments)")
     ax2.legend(fontsize=8, loc="lower right")
     pad = 0.08 * (hi - lo)  # every point and error bar inside the axes
     ax2.set_ylim(lo - pad, hi + pad)
