@@ -19,7 +19,7 @@ import pytest
 import yaml
 from hypothesis import given, settings
 from hypothesis import strategies as st
-from scenes import filament_scene
+from scenes import Crash, CrashAt, filament_scene
 
 pytest.importorskip("rerun", reason="recording tests need the 'record' extra (rerun-sdk)")
 
@@ -33,7 +33,6 @@ from femld.recording.checkpoint import (  # noqa: E402
     samples_path,
 )
 from femld.recording.replay import RecordingError, load, replay_summary, resimulate  # noqa: E402
-from femld.reporters.base import Reporter  # noqa: E402
 from femld.reporters.rerun import RerunReporter  # noqa: E402
 
 
@@ -340,22 +339,6 @@ def test_view_without_display_exits_2(good_rrd, monkeypatch, capsys):
 
 # -- checkpoints ---------------------------------------------------------------------------------
 CK_SCENE = scene_dict(t_end=1.2e-6, ensemble=2, sample_every=5, observe=("midpoint_w2", "energy"))
-
-
-class Crash(Exception):
-    pass
-
-
-class CrashAt(Reporter):
-    """Stops the run at a step boundary, like a process that dies there."""
-
-    def __init__(self, step):
-        super().__init__(every=step)
-        self.step = step
-
-    def report(self, sim, snap):
-        if snap.step == self.step:
-            raise Crash
 
 
 @pytest.fixture(scope="module")
