@@ -147,7 +147,7 @@ def solve_scene(
     (:func:`femld.static.stable_minimum`) and says so under ``"branch"``; ``branch="as-is"``
     keeps the unstable state, with a warning in ``summary["warnings"]``.
     """
-    from .static import is_stable, lowest_eigenvalue, solve_static, stable_minimum
+    from .static import lowest_mode, solve_static, stable_minimum
 
     if branch not in ("stable", "as-is"):
         raise SceneError(f"branch = {branch!r}; use 'stable' (default) or 'as-is'")
@@ -156,8 +156,7 @@ def solve_scene(
     bound = compile_observables(model, scene.observe)
     res = solve_static(model)
     q, iterations, residual = res.q, res.iterations, res.residual
-    lam = lowest_eigenvalue(model, q)
-    stable = is_stable(model, lam, q)
+    lam, _, stable = lowest_mode(model, q) or (None, None, None)
     notes: dict[str, Any] = {"branch": "as solved (Newton from the reference state)"}
     warnings: list[str] = []
     if stable is False and branch == "stable":
@@ -166,8 +165,7 @@ def solve_scene(
         final = solve_static(model, q)  # polish the minimum to the solver's tolerance
         q, residual = final.q, final.residual
         iterations += final.iterations
-        lam = lowest_eigenvalue(model, q)
-        stable = is_stable(model, lam, q)
+        lam, _, stable = lowest_mode(model, q)
         notes = {
             "branch": "stable minimum: Newton ended on an unstable equilibrium (lowest "
             f"tangent eigenvalue {lam_saddle:.6g}), left along its softest mode for the lower "

@@ -130,23 +130,16 @@ def _newton_matrix(model, q):
 STABILITY_MAX_DOFS = 1500
 
 
-def lowest_eigenvalue(model, q: np.ndarray) -> float | None:
-    """Lowest eigenvalue of the reduced tangent stiffness at ``q`` (the constant ``K`` on the
-    linear path): negative at an unstable equilibrium (a saddle), positive at a strict local
-    minimum.  None above :data:`STABILITY_MAX_DOFS` free DOFs (a dense eigensolve)."""
+def lowest_mode(model, q: np.ndarray) -> tuple[float, np.ndarray, bool] | None:
+    """Softest mode of the reduced tangent stiffness at ``q`` (the constant ``K`` on the
+    linear path): ``(lambda_min, v_min, stable)``, ``stable`` when ``lambda_min`` is not below
+    the rounding of the spectrum's scale (a minimum; a saddle has ``lambda_min < 0``).  None
+    above :data:`STABILITY_MAX_DOFS` free DOFs (a dense eigensolve)."""
     if model.n_red > STABILITY_MAX_DOFS:
         return None
     K = (model.K if model.linear else tangent_stiffness(model, q)).toarray()
-    return float(np.linalg.eigvalsh(0.5 * (K + K.T))[0])
-
-
-def is_stable(model, lam: float | None, q: np.ndarray) -> bool | None:
-    """``lam`` (:func:`lowest_eigenvalue`) against the rounding of the tangent's scale: True at
-    a minimum, False at a saddle, None when unknown."""
-    if lam is None:
-        return None
-    K = model.K if model.linear else tangent_stiffness(model, q)
-    return bool(lam >= -1e-9 * float(abs(K).max()))
+    lam, V = np.linalg.eigh(0.5 * (K + K.T))
+    return float(lam[0]), V[:, 0], bool(lam[0] >= -1e-9 * np.abs(lam).max())
 
 
 def stable_minimum(model, q: np.ndarray, tol: float = 1e-10) -> np.ndarray:
@@ -154,13 +147,10 @@ def stable_minimum(model, q: np.ndarray, tol: float = 1e-10) -> np.ndarray:
     along its softest mode, both ways, for the lower of the two neighbouring minima (used by
     :func:`femld.networks.shear.athermal_response` and :mod:`femld.start`); unchecked above
     :data:`STABILITY_MAX_DOFS` free DOFs."""
-    if model.n_red > STABILITY_MAX_DOFS or model.linear:
+    mode = None if model.linear else lowest_mode(model, q)
+    if mode is None or mode[2]:
         return q
-    K = tangent_stiffness(model, q).toarray()
-    lam, V = np.linalg.eigh(0.5 * (K + K.T))
-    if lam[0] >= -1e-9 * np.abs(lam).max():
-        return q
-    v = V[:, 0]
+    v = mode[1]
     # a kick of 1e-3 of the model size at the largest node motion: far beyond rounding
     amp = 1e-3 * float(np.ptp(model.X, axis=0).max()) / np.abs(v).max()
     best, E_best = q, np.inf
