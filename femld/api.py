@@ -243,8 +243,7 @@ def validate_scene(scene: Scene, progress=None) -> list[str]:
             from .simulation import check_run_length, time_scale_warnings
 
             say("checking the run (length, memory, time scales)")
-            check_run_length(scene.run, integ.dt)
-            n = max(1, int(round(scene.run.t_end / integ.dt)))
+            n = check_run_length(scene.run, integ.dt)
             lines.append(
                 f"run: {n} steps x ensemble {scene.run.ensemble} "
                 f"(= {n * scene.run.ensemble * model.n_elements:.3g} element-steps)"

@@ -216,10 +216,11 @@ def convergence_warnings(observables: dict[str, dict[str, Any]]) -> list[str]:
     ]
 
 
-def check_run_length(run: RunSpec, dt: float) -> None:
-    """Refuse a run that cannot give what it asks (:class:`~femld.errors.ModelError`, before any
-    work): ``t_end`` shorter than one step, or no sample left after ``burn_in`` (samples are
-    taken every ``sample_every`` steps from ``t = 0``)."""
+def check_run_length(run: RunSpec, dt: float) -> int:
+    """The run's step count, ``round(t_end / dt)``; refuses a run that cannot give what it asks
+    (:class:`~femld.errors.ModelError`, before any work): ``t_end`` shorter than one step, or no
+    sample left after ``burn_in`` (samples are taken every ``sample_every`` steps from
+    ``t = 0``)."""
     if run.t_end < dt * (1.0 - 1e-9):
         raise ModelError(
             f"run.t_end = {run.t_end:.6g} is shorter than one step (integrator.dt = {dt:.6g}), "
@@ -234,6 +235,7 @@ def check_run_length(run: RunSpec, dt: float) -> None:
             f"at t = {last:.6g} ({n_steps} steps of {dt:.6g}, one sample every "
             f"{run.sample_every}); lower run.burn_in or run.sample_every, or lengthen run.t_end"
         )
+    return n_steps
 
 
 def time_scale_warnings(model, run: RunSpec, tau_1: float | None, min_tau: float = 2.0):
@@ -356,8 +358,7 @@ class Simulation:
             if w:
                 self.warnings.append(RunWarning("zero-variance-biased", w))
         self.progress = progress
-        check_run_length(run, integrator.dt)
-        self.n_steps = max(1, int(round(run.t_end / integrator.dt)))
+        self.n_steps = check_run_length(run, integrator.dt)
         #: the members' starting states (B, n_red), or None for what ``run.start`` asks for
         self._q0 = None if start is None else np.asarray(start, float)
         #: the state's random stream, or None for the one ``run.seed`` gives
