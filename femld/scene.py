@@ -824,11 +824,28 @@ def check_numeric_ranges(spec: ModelSpec) -> None:
 
 def _read_text(source: str | Path) -> str:
     if isinstance(source, Path):
-        return source.read_text()
+        return _read_file(source)
     if "\n" not in source and len(source) < 4096:
         p = Path(source)
         if p.suffix in (".yaml", ".yml", ".json") or p.exists():
             if not p.exists():
                 raise SceneError(f"scene file {source!r} does not exist")
-            return p.read_text()
+            return _read_file(p)
     return source
+
+
+def _read_file(p: Path) -> str:
+    """The text of scene file ``p``; a directory or an unreadable file is a SceneError in plain
+    words (not the operating system's errno text)."""
+    if p.is_dir():
+        raise SceneError(
+            f"{str(p)!r} is a directory, not a scene file; give the scene's YAML file (e.g. "
+            f"{p / 'scene.yaml'})"
+        )
+    try:
+        return p.read_text()
+    except OSError as e:
+        raise SceneError(
+            f"scene file {str(p)!r} cannot be read ({(e.strerror or str(e)).lower()}); check its "
+            "permissions"
+        ) from None

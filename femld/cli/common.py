@@ -32,18 +32,7 @@ def _load(path: str) -> Scene:
     p = Path(path)
     if not p.exists():
         raise SceneError(f"scene file {path!r} does not exist")
-    if p.is_dir():
-        raise SceneError(
-            f"{path!r} is a directory, not a scene file; give the scene's YAML file (e.g. "
-            f"{path.rstrip('/')}/scene.yaml)"
-        )
-    try:
-        p.read_bytes()
-    except OSError as e:
-        raise SceneError(
-            f"scene file {path!r} cannot be read ({e.strerror.lower()}); check its permissions"
-        ) from None
-    return Scene.from_yaml(p)
+    return Scene.from_yaml(p)  # a directory or an unreadable file: femld.scene says so
 
 
 def _write_summary(out: Path, summary: dict) -> Path:

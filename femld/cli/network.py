@@ -32,7 +32,7 @@ import numpy as np
 
 from ..errors import SceneError
 from ..scene import Scene
-from .common import _warn
+from .common import _load, _warn
 
 __all__ = ["add_network_commands", "parse_strains"]
 
@@ -62,9 +62,7 @@ def cmd_shear(args) -> int:
 
     from ..networks.shear import ShearTable, strain_sweep
 
-    scene = Scene.from_yaml(Path(args.scene)) if Path(args.scene).exists() else None
-    if scene is None:
-        raise SceneError(f"scene file {args.scene!r} does not exist")
+    scene = _load(args.scene)
     strains = parse_strains(args.strains)
     thermal = not args.athermal_only
     out = Path(args.out)
