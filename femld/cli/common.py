@@ -35,13 +35,18 @@ def _load(path: str) -> Scene:
     return Scene.from_yaml(p)  # a directory or an unreadable file: femld.scene says so
 
 
-def _write_summary(out: Path, summary: dict) -> Path:
-    out.mkdir(parents=True, exist_ok=True)
-    dest = out / "summary.json"
-    tmp = dest.with_suffix(".json.tmp")
-    tmp.write_text(json.dumps(summary, indent=2, default=float) + "\n")
+def write_atomic(dest: Path, text: str) -> Path:
+    """Write ``text`` to ``dest`` through a temporary file renamed over it (creating the
+    folder): a reader, or an interrupt, never sees half a file."""
+    dest.parent.mkdir(parents=True, exist_ok=True)
+    tmp = dest.with_name(dest.name + ".tmp")
+    tmp.write_text(text)
     tmp.replace(dest)
     return dest
+
+
+def _write_summary(out: Path, summary: dict) -> Path:
+    return write_atomic(out / "summary.json", json.dumps(summary, indent=2, default=float) + "\n")
 
 
 def _print_obs(summary: dict) -> None:

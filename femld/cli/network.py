@@ -32,7 +32,7 @@ import numpy as np
 
 from ..errors import SceneError
 from ..scene import Scene
-from .common import _load, _warn
+from .common import _load, _warn, write_atomic
 
 __all__ = ["add_network_commands", "parse_strains"]
 
@@ -74,11 +74,8 @@ def cmd_shear(args) -> int:
     def write(table) -> None:
         """shear.csv and shear.json of the table so far, each replaced atomically."""
         table.meta["scene_fingerprint"] = fingerprint
-        out.mkdir(parents=True, exist_ok=True)
-        for name, text in (("shear.csv", table.to_csv()), ("shear.json", table.to_json() + "\n")):
-            tmp = out / (name + ".tmp")
-            tmp.write_text(text)
-            tmp.replace(out / name)
+        write_atomic(out / "shear.csv", table.to_csv())
+        write_atomic(out / "shear.json", table.to_json() + "\n")
 
     written = []
 
