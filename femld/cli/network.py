@@ -60,7 +60,7 @@ def parse_strains(text: str) -> list[float]:
 def cmd_shear(args) -> int:
     import hashlib
 
-    from ..networks.shear import ShearTable, strain_sweep
+    from ..networks.shear import strain_sweep
 
     scene = _load(args.scene)
     strains = parse_strains(args.strains)
@@ -69,7 +69,7 @@ def cmd_shear(args) -> int:
     fingerprint = hashlib.sha256(scene.to_json().encode()).hexdigest()[:16]
     done = None
     if args.resume:
-        done = _partial_table(out, fingerprint, ShearTable)
+        done = _partial_table(out, fingerprint)
 
     def write(table) -> None:
         """shear.csv and shear.json of the table so far, each replaced atomically."""
@@ -115,13 +115,15 @@ def cmd_shear(args) -> int:
     return 0
 
 
-def _partial_table(out: Path, fingerprint: str, table_cls):
+def _partial_table(out: Path, fingerprint: str):
     """The interrupted sweep's table in ``out`` to resume (None when there is none to resume:
     no table, or a complete one, which is then run again)."""
+    from ..networks.shear import ShearTable
+
     path = out / "shear.json"
     if not path.exists():
         return None
-    table = table_cls.from_json(path.read_text())
+    table = ShearTable.from_json(path.read_text())
     if table.meta.get("complete", True):
         return None
     if table.meta.get("scene_fingerprint") != fingerprint:

@@ -611,7 +611,6 @@ def strain_sweep(
             thermal,
             complete,
             sorted(thermal_done),
-            strains,
         )
 
     if thermal:
@@ -687,7 +686,7 @@ def _check_resumable(done: ShearTable, strains: list[float]) -> None:
 
 
 def _table(scene, points, G0, H, warnings, use_zv, athermal_wall, thermal, complete,
-           thermal_done, strains) -> ShearTable:  # fmt: skip
+           thermal_done) -> ShearTable:  # fmt: skip
     """The sweep's table, finished (``complete``) or so far."""
     starts = sorted({p.start for p in points if p.start is not None})
     meta = {
@@ -699,7 +698,6 @@ def _table(scene, points, G0, H, warnings, use_zv, athermal_wall, thermal, compl
         "thermal_wall_s": float(sum(p.wall_s for p in points)),
         "complete": bool(complete),
         "thermal_done": list(thermal_done) if thermal else [],
-        "strains": list(strains),
     }
     if thermal:
         meta.update(
