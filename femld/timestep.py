@@ -61,7 +61,7 @@ def linearised_pencil(model, stress_free: bool = False):
     stiffness of the reference instead (no prestress), for a model whose initial state is
     unstable (a filament pushed in far beyond its Euler strain has no positive rate there).
     """
-    from .assembly import ForceEvaluator, _block_diag, effective_hessian, tangent_stiffness
+    from .assembly import ForceEvaluator, effective_hessian, tangent_stiffness
 
     n = model.n_red
     C = model.C.toarray()
@@ -70,8 +70,7 @@ def linearised_pencil(model, stress_free: bool = False):
     fast = model.fast_axial
     slow = np.setdiff1d(np.arange(n), fast)
     if stress_free:
-        el, G = model.elements, model.element_gather
-        K = (G.T @ _block_diag(el.bending_stiffness() + el.axial_stiffness()) @ G).toarray()
+        K = model.K.toarray()  # the reference stiffness, no prestress
         if len(fast):
             X = np.linalg.solve(K[np.ix_(fast, fast)], K[np.ix_(fast, slow)])
             K = K[np.ix_(slow, slow)] - K[np.ix_(slow, fast)] @ X
