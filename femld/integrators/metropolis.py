@@ -66,8 +66,10 @@ full tangent instead.  ``auto`` projects where a pilot of :data:`SHELL_PILOT_DRA
 the reference state finds the linearised step leaving the shells by ``(sum_j rho_j^2)^{1/2} >=``
 :data:`SHELL_RATIO_MIN` widths; elsewhere (every softer model) it is the linear proposal,
 unchanged.  Cost: the projection (a few force and strain evaluations per member, twice with the
-reverse check) and one more Schur complement; 2x the linearised step on the 1.2 um paper
-network.
+reverse check) and one more Schur complement: 2.9x the linearised step on the 1.2 um paper
+network at gamma = 1e-3 (17.9 against 6.1 ms per member-step, ``benchmarks/accuracy_vs_cost.py``
+part D), far more at large strain, where the drag-free DOFs' equilibration inside the
+projection dominates.
 
 Dynamics: the accepted chain is a discretisation of the overdamped Langevin dynamics whose
 time-step error is that of the proposal (weak order 1, order 2 for linear models at
