@@ -97,6 +97,8 @@ def build_simulation(
     start_label: str | None = None,
     rng=None,
     extra_observables=(),
+    protocol=None,
+    bounds_every: int | None = None,
 ):
     """The run set-up every path shares: compile (unless ``model`` is given), build the
     integrator (unless ``integrator`` is given) and return the :class:`femld.simulation.
@@ -107,7 +109,9 @@ def build_simulation(
 
     ``start`` (B, n_red) replaces the start ``run.start`` asks for (``start_label`` is what the
     summary calls it, default "given state"), ``rng`` the random stream ``run.seed`` gives, and
-    ``extra_observables`` (bound observables) are sampled besides ``observe``."""
+    ``extra_observables`` (bound observables) are sampled besides ``observe``.  ``protocol``
+    (:mod:`femld.protocols`) drives a time-dependent control, e.g. oscillatory shear, and
+    ``bounds_every`` spaces the bounds checks of a run that samples every step."""
     from .simulation import Simulation
 
     model = scene.compile() if model is None else model
@@ -126,6 +130,8 @@ def build_simulation(
         start_label=start_label,
         rng=rng,
         extra_observables=extra_observables,
+        protocol=protocol,
+        bounds_every=bounds_every,
     )
 
 

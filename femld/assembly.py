@@ -101,7 +101,6 @@ class ForceEvaluator:
         G = model.element_gather.tocsr()
         self.k = 2 * model.node_dofs
         self.n_el = model.n_elements
-        self._strain_version = model.strain_version
         self.x0e = model.x0[model.dofmap.ravel()]
         if model.element_offset is not None:  # periodic images, spring pre-stretch
             self.x0e = self.x0e + model.element_offset.ravel()
@@ -139,31 +138,26 @@ class ForceEvaluator:
         """``x @ M`` for a dense or sparse ``M`` (x has a leading ensemble axis)."""
         return x @ M if self.dense else (M.T @ x.T).T
 
-    def sync(self) -> None:
-        """Follow a strain imposed on the model since the last call
-        (:meth:`femld.model.Model.impose_strain`): refresh the prescribed element DOFs."""
-        m = self.model
-        if self._strain_version == m.strain_version:
-            return
-        self._strain_version = m.strain_version
-        x0e = m.x0[m.dofmap.ravel()]
-        if m.element_offset is not None:
-            x0e = x0e + m.element_offset.ravel()
+    def rebind(self, model) -> None:
+        """Evaluate from now on for ``model``, the model this evaluator was built for under
+        another imposed strain (:meth:`femld.model.Model.at_strain`, the same structure):
+        refresh the prescribed element DOFs and the constant they load the force with."""
+        self.model = model
+        x0e = model.x0[model.dofmap.ravel()]
+        if model.element_offset is not None:
+            x0e = x0e + model.element_offset.ravel()
         self.x0e = x0e
         if self.quadratic:
-            G = m.element_gather
-            self.c = np.asarray(G.T @ (self._Kb @ x0e))
+            self.c = np.asarray(model.element_gather.T @ (self._Kb @ x0e))
 
     def element_dofs(self, q: np.ndarray) -> np.ndarray:
         """Element DOFs (B, n_el, 2nd) of reduced states ``q`` (B, n_red)."""
-        self.sync()
         xe = self._mul(q, self.GT) + self.x0e
         return xe.reshape(q.shape[:-1] + (self.n_el, self.k))
 
     def residual(self, q: np.ndarray) -> np.ndarray:
         """External minus internal force in reduced coordinates, shape (B, n_red)."""
         B = q.shape[0]
-        self.sync()
         if not self.quadratic:
             fe = self.model.elements.internal_force(self.element_dofs(q))
             return self.f - self._mul(fe.reshape(B, -1), self.G)
@@ -236,14 +230,15 @@ class CondensedForce(ForceEvaluator):
         :class:`FastEquilibrium`).
     """
 
-    def sync(self) -> None:
-        if self._strain_version != self.model.strain_version and not self.generic:
+    def rebind(self, model) -> None:
+        if not self.generic:
             # its constants (lin0, y0, rhs_S) are built once from the prescribed DOFs
             raise ModelError(
                 "the condensed fast-axial force of the fixed frame does not follow an imposed "
                 "strain; time-dependent strain protocols use the implicit integrator"
             )
-        super().sync()
+        super().rebind(model)
+        self.equilibrium.rebind(model)
 
     def __init__(self, model, fast: np.ndarray, strain_tol: float = 1e-12, max_iter: int = 30):
         super().__init__(model)
@@ -349,7 +344,6 @@ class CondensedForce(ForceEvaluator):
 
         On the non-quadratic path the second value is the equilibrium fast DOFs (B, n_fast).
         """
-        self.sync()
         if self.generic:
             B = s.shape[0]
             if self._q is None or self._q.shape[0] != B:
@@ -449,6 +443,13 @@ class FastEquilibrium:
         self.dense = len(self.fast) <= self.DENSE_MAX
         self.iterations = 0  # Newton updates of the last call (largest over members)
         self._lus: list = []  # sparse path: last factor of K_FF per member
+
+    def rebind(self, model) -> None:
+        """Solve from now on for ``model`` under another imposed strain
+        (:meth:`femld.model.Model.at_strain`)."""
+        self.model = model
+        self.fe.rebind(model)
+        self.ta.rebind(model)
 
     def _directions(self, q, rF, todo, err, prev, Kinv):
         """Newton directions ``K_FF^-1 r_F`` of the members ``todo`` (reusing tangents)."""
@@ -618,6 +619,12 @@ class TangentAssembler:
             pos = np.unique(np.flatnonzero(np.diff(G.indptr) > 0) % k)
             if len(pos) < k:
                 self.columns = pos
+
+    def rebind(self, model) -> None:
+        """Assemble from now on for ``model`` under another imposed strain
+        (:meth:`femld.model.Model.at_strain`)."""
+        self.model = model
+        self.fe.rebind(model)
 
     def element_tangents(self, q: np.ndarray) -> np.ndarray:
         """Element tangents (B, n_el * k * k) at reduced states ``q`` (B, n)."""

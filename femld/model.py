@@ -96,10 +96,17 @@ class Model:
         return self.spec.periodic is not None and self.spec.periodic.rigid_modes == "brownian"
 
     # -- imposed strain -----------------------------------------------------------------------
-    @property
-    def strain_version(self) -> int:
-        """Counter of :meth:`impose_strain` calls (evaluators compare it to refresh)."""
-        return self.__dict__.get("_strain_version", 0)
+    #: cached quantities that do not depend on the imposed strain, shared by :meth:`at_strain`
+    #: (``f`` too on the nonlinear path, where it holds the external load alone)
+    _STRAIN_FREE = (
+        "K",
+        "C",
+        "element_gather",
+        "frictionless_dofs",
+        "plate_selector",
+        "plate_load",
+        "interior_shear_nodes",
+    )
 
     @property
     def imposed_strain(self) -> float:
@@ -108,31 +115,41 @@ class Model:
             return self.periodic.gamma
         return self._need_shear().gamma
 
-    def impose_strain(self, gamma: float) -> None:
-        """Set the imposed shear strain in place: the Lees--Edwards ``gamma`` of a periodic
-        cell (affine part of ``x0`` and image offsets), or the plate displacement
-        ``gamma H`` of a ``model.shear`` scene.  The one mutation a model allows, for
-        time-dependent protocols (oscillatory shear); force evaluators follow it through
-        :attr:`strain_version`.  Cached reduced quantities (``f``, ``K``) do not depend on it
-        for extensible models, which are the only ones such protocols run.
+    def at_strain(self, gamma: float) -> Model:
+        """The same model under the imposed shear strain ``gamma``: the Lees--Edwards
+        ``gamma`` of a periodic cell (affine part of ``x0`` and image offsets), or the plate
+        displacement ``gamma H`` of a ``model.shear`` scene.
+
+        A new frozen model; ``self`` is not changed.  Only ``x0``, :attr:`element_offset` and
+        the geometry are new (``O(n_full + n_el)`` copies); every other array and the
+        strain-free cached matrices are shared, so a protocol (:mod:`femld.protocols`) can
+        take one per step.  The strain a run is at lives in its
+        :attr:`~femld.integrators.base.State.params`, not in the model.
         """
         g = float(gamma)
+        if g == self.imposed_strain:
+            return self
         nd = self.node_dofs
         tx = self.elements.translation_dofs[0]
+        x0 = self.x0.copy()
+        update: dict = {"x0": x0}
         if self.periodic is not None:
             geo = self.periodic
-            dg = g - geo.gamma
-            self.x0[np.arange(len(self.X)) * nd + tx] += dg * (self.X[:, 1] - geo.origin[1])
+            x0[np.arange(len(self.X)) * nd + tx] += (g - geo.gamma) * (self.X[:, 1] - geo.origin[1])
             geo = replace(geo, gamma=g)
-            object.__setattr__(self, "periodic", geo)
-            self.element_offset.reshape(self.n_elements, 2, nd)[
-                :, :, list(self.elements.translation_dofs)
-            ] = geo.end_shift()
+            off = self.element_offset.copy()
+            off.reshape(self.n_elements, 2, nd)[:, :, list(self.elements.translation_dofs)] = (
+                geo.end_shift()
+            )
+            update.update(periodic=geo, element_offset=off)
         else:
             sh = self._need_shear()
-            self.x0[sh.top * nd + tx] = g * sh.height
-            object.__setattr__(self, "shear", replace(sh, gamma=g, delta=g * sh.height))
-        object.__setattr__(self, "_strain_version", self.strain_version + 1)
+            x0[sh.top * nd + tx] = g * sh.height
+            update["shear"] = replace(sh, gamma=g, delta=g * sh.height)
+        new = replace(self, **update)
+        keep = self._STRAIN_FREE + (() if self.linear else ("f",))
+        new.__dict__.update({k: self.__dict__[k] for k in keep if k in self.__dict__})
+        return new
 
     # -- derived quantities ---------------------------------------------------------------------
     @property

@@ -28,7 +28,7 @@ from __future__ import annotations
 import signal
 import sys
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Any
 
 import numpy as np
@@ -339,6 +339,8 @@ class Simulation:
         start_label: str | None = None,
         rng=None,
         extra_observables=(),
+        protocol=None,
+        bounds_every: int | None = None,
     ):
         from .start import default_start
 
@@ -359,6 +361,17 @@ class Simulation:
                 self.warnings.append(RunWarning("zero-variance-biased", w))
         self.progress = progress
         self.n_steps = check_run_length(run, integrator.dt)
+        #: the time-dependent control the run imposes (:mod:`femld.protocols`), or None
+        self.protocol = protocol
+        self._fast = None
+        if protocol is not None:
+            protocol.check(model, integrator)
+            if len(model.fast_axial):
+                from .assembly import FastEquilibrium
+
+                self._fast = FastEquilibrium(model, model.fast_axial)
+        #: bounds are checked at least every this many steps (None: after every advance)
+        self.bounds_every = None if bounds_every is None else max(1, int(bounds_every))
         #: the members' starting states (B, n_red), or None for what ``run.start`` asks for
         self._q0 = None if start is None else np.asarray(start, float)
         #: the state's random stream, or None for the one ``run.seed`` gives
@@ -374,7 +387,9 @@ class Simulation:
         check_run_memory(model, integrator, run, len(self.observables))
         #: slowest relaxation time of the model at its start (thermal runs; None if unknown)
         self.tau_1 = None
-        if model.bath is not None:
+        if model.bath is not None and protocol is None:
+            # a driven run has no stationary state to relax to: its own protocol sets how
+            # long it runs (rheology: transient cycles)
             self.warnings += self._time_scale_warnings()
 
     def _time_scale_warnings(self) -> list[str]:
@@ -404,7 +419,41 @@ class Simulation:
         state = State.initial(self.model, self.run_spec.ensemble, self.run_spec.seed, q0)
         if self._rng is not None:
             state.rng = self._rng
+        if self.protocol is not None:
+            state.params[self.protocol.key] = self.protocol.value(0.0)
         return state
+
+    def model_at(self, state: State):
+        """The model the forces of ``state`` are evaluated on: :attr:`model` under the
+        protocol's parameter in ``state.params`` (:meth:`~femld.protocols.Protocol.model_at`),
+        :attr:`model` itself without a protocol."""
+        p = self.protocol
+        if p is None or p.key not in state.params:
+            return self.model
+        return p.model_at(self.model, state.params[p.key])
+
+    def _advance(self, state: State, n: int) -> State:
+        """``n`` steps: the integrator's own, or under the protocol (:mod:`femld.protocols`:
+        the parameter at each step's forcing time, the drag-free DOFs re-equilibrated
+        whenever it changes, and its value at the step's end in ``params``)."""
+        p, integ = self.protocol, self.integrator
+        if p is None:
+            return integ.advance(state, n)
+        frac, dt = integ.forcing_fraction(), integ.dt
+        for _ in range(n):
+            state = self._impose(state, p.value((state.step + frac) * dt))
+            new = integ.step(state)
+            state = self._impose(new, p.value(new.step * dt))
+        return state
+
+    def _impose(self, state: State, value: float) -> State:
+        model = self.protocol.model_at(self.model, value)
+        self.integrator.rebind(model)
+        q = state.q
+        if self._fast is not None:
+            self._fast.rebind(model)
+            q = self._fast.solve(q)[0]
+        return replace(state, q=q, params={**state.params, self.protocol.key: value})
 
     def run(self, state: State | None = None) -> Result:
         """Run to ``t_end`` from ``state`` (default: :meth:`Model.initial_q`, ``t = 0``)."""
@@ -416,7 +465,7 @@ class Simulation:
         return self._run(state)
 
     def _run(self, state: State | None) -> Result:
-        model, integ, spec = self.model, self.integrator, self.run_spec
+        model, spec = self.model, self.run_spec
         state = self.initial_state() if state is None else state
         every = spec.sample_every
         times, steps = [], []
@@ -446,8 +495,9 @@ class Simulation:
             sample = st.step % every == 0
             if not (due or sample):
                 return
-            x = model.full(st.q)
-            vals = evaluate(model, self.observables, x)
+            m = self.model_at(st)
+            x = m.full(st.q)
+            vals = evaluate(m, self.observables, x)
             if sample:
                 for k, v in vals.items():
                     samples[k].append(v)
@@ -462,6 +512,7 @@ class Simulation:
                     observables=vals,
                     accepted=st.accepted,
                     extra=st.extra,
+                    params=st.params,
                 )
                 for r in due:
                     r.report(self, snap)
@@ -473,15 +524,12 @@ class Simulation:
                 r.start(self, state)
             gather(state)
             while state.step < self.n_steps:
-                nxt_sample = (state.step // every + 1) * every
-                target = min(nxt_sample, self.n_steps, state.step + self.CHECK_EVERY)
-                for r in reps:
-                    target = min(target, r.next_step(state.step, self.n_steps))
+                target = self._next_stop(state.step)
                 try:
                     # a diverging step overflows on its way to inf/NaN: the check below names
                     # it, so numpy's warnings would only repeat it (and hide the message)
                     with np.errstate(all="ignore"):
-                        new = integ.advance(state, target - state.step)
+                        new = self._advance(state, target - state.step)
                 except ConvergenceError as e:
                     raise StepFailedError(
                         f"a step between step {state.step} (t = {state.t:.6g}) and step "
@@ -506,7 +554,9 @@ class Simulation:
                         f"{self._kept(times)}",
                         result(state),
                     )
-                self._check_bounds(state, new, times, result)
+                if self._bounds_due(new):
+                    self._check_bounds(state, new, times, result)
+                    self._bounds_step, self._bounds_t = new.step, new.t
                 state = new
                 gather(state)
                 bar.update(state.step)
@@ -535,8 +585,29 @@ class Simulation:
         return result(state)
 
     def _set_bounds(self, state: State) -> None:
-        """Physical bounds of the run (see :meth:`_check_bounds`)."""
-        self._x_bound, self._E_bound = physical_bounds(self.model, state.q)
+        """Physical bounds of the run (see :meth:`_check_bounds`), raised by the energy the
+        protocol's drive may store."""
+        model = self.model_at(state)
+        self._x_bound, self._E_bound = physical_bounds(model, state.q)
+        if self.protocol is not None and self._E_bound is not None:
+            self._E_bound += self.protocol.energy_allowance(model, state.q)
+        self._bounds_step, self._bounds_t = state.step, state.t
+
+    def _next_stop(self, step: int) -> int:
+        """The step the loop advances to from ``step``: the next sample, a reporter's next
+        step, the end, or :attr:`CHECK_EVERY` steps on, whichever comes first."""
+        every = self.run_spec.sample_every
+        target = min((step // every + 1) * every, self.n_steps, step + self.CHECK_EVERY)
+        for r in self.reporters:
+            target = min(target, r.next_step(step, self.n_steps))
+        return target
+
+    def _bounds_due(self, new: State) -> bool:
+        """Whether the bounds are checked at ``new``: after every advance, or every
+        :attr:`bounds_every` steps and at the last one."""
+        if self.bounds_every is None or new.step == self.n_steps:
+            return True
+        return new.step - self._bounds_step >= self.bounds_every
 
     def _check_bounds(self, old: State, new: State, times, result) -> None:
         """Stop a run whose state left its physical bounds: energy above the starting energy
@@ -546,7 +617,7 @@ class Simulation:
         the same shape of message as a non-finite state."""
         from .assembly import total_energy
 
-        model = self.model
+        model = self.model_at(new)
         x = model.full(new.q)
         nd = model.node_dofs
         trans = np.asarray(model.elements.translation_dofs)
@@ -584,7 +655,8 @@ class Simulation:
             return
         b, text = what
         raise BoundsError(
-            f"the state left its physical bounds between step {old.step} (t = {old.t:.6g}) and "
+            f"the state left its physical bounds between step {self._bounds_step} (t = "
+            f"{self._bounds_t:.6g}, the last check) and "
             f"step {new.step} (t = {new.t:.6g}), ensemble member {b}: {text}; the integrator or "
             f"its time step is unstable for this model; {self._kept(times)}",
             result(old),
@@ -611,6 +683,9 @@ class Simulation:
             "femld_version": __version__,
         }
         out.update(self.integrator.summary_items(r.state))
+        if self.protocol is not None:
+            out["protocol"] = self.protocol.describe()
+            out["params"] = dict(r.state.params)
         warns = list(self.warnings)
         if model.bath is not None:
             warns += convergence_warnings(out["observables"])

@@ -151,10 +151,30 @@ def test_error_types_are_imported_from_errors():
     assert not offenders, "error types imported past femld.errors: " + "; ".join(offenders)
 
 
+def test_only_the_simulation_steps_an_integrator():
+    """Every run (rheology's drive, its burn-in and Green-Kubo included) goes through
+    ``femld.simulation.Simulation``: no other library module calls an integrator's ``step``
+    or ``advance``, so no private step loop misses the reporters, checkpoints, interrupts,
+    thread policy or bounds."""
+    offenders = []
+    for p in ROOT.rglob("*.py"):
+        rel = p.relative_to(ROOT).as_posix()
+        if rel == "simulation.py" or rel.startswith("integrators/"):
+            continue
+        for node in ast.walk(ast.parse(p.read_text(), str(p))):
+            if (
+                isinstance(node, ast.Call)
+                and isinstance(node.func, ast.Attribute)
+                and node.func.attr in ("step", "advance")
+            ):
+                offenders.append(f"{rel}:{node.lineno} .{node.func.attr}()")
+    assert not offenders, "integrator steps outside Simulation: " + "; ".join(offenders)
+
+
 #: functions longer than ``MAX_LINES``, each with the reason it is one function
 LONG_FUNCTIONS = {
-    ("networks/rheology.py", "oscillatory_moduli"): "the drive, the fit and the table of one "
-    "frequency sweep, with its own step loop",
+    ("networks/rheology.py", "oscillatory_moduli"): "option checks, then per frequency the "
+    "step choice, the driven Simulation(s) and the cycle projection of one sweep",
     ("networks/shear.py", "strain_sweep"): "the continuation in gamma, athermal and thermal, "
     "with per-level bookkeeping of the table",
     ("networks/mikado.py", "mikado"): "the box generator: keyword validation with one message "

@@ -473,25 +473,38 @@ def test_end_to_end_uses_the_unwrapped_filament():
         assert abs(v - np.linalg.norm(P[-1] - P[0])) < 1e-12
 
 
-def test_evaluators_follow_an_imposed_strain():
-    """ForceEvaluator refreshes its prescribed DOFs after Model.impose_strain; the condensed
-    fixed-frame force, whose constants are built once, refuses instead of going stale."""
+def test_a_model_at_another_strain_is_a_new_model_and_evaluators_follow_it():
+    """Model.at_strain leaves the model alone and equals the model compiled at that gamma
+    (x0, image offsets, geometry); a ForceEvaluator rebound to it gives that model's force; the
+    condensed fixed-frame force, whose constants are built once, refuses instead of going
+    stale."""
     from femld.assembly import CondensedForce, ForceEvaluator
     from femld.networks import mikado
 
     spec = mikado(9, length=2.5, box=(2.0, 2.0), seed=1, element_size=0.3, periodic=True)
     m = Model.from_spec(spec)
+    x0, off = m.x0.copy(), m.element_offset.copy()
     fe = ForceEvaluator(m)
     q = 0.001 * np.random.default_rng(0).standard_normal((2, m.n_red))
+    r0 = fe.residual(q)
     cond = CondensedForce(m, m.fast_axial)
-    m.impose_strain(0.01)
+    mg = m.at_strain(0.01)
+    assert m.at_strain(m.imposed_strain) is m
+    np.testing.assert_array_equal(m.x0, x0)  # the model itself is unchanged
+    np.testing.assert_array_equal(m.element_offset, off)
+    assert m.imposed_strain == 0.0 and mg.imposed_strain == 0.01
+    assert mg.K is m.K and mg.element_gather is m.element_gather  # strain-free parts shared
     fresh = Model.from_spec(
         spec.model_copy(update={"periodic": spec.periodic.model_copy(update={"gamma": 0.01})})
     )
+    np.testing.assert_allclose(mg.x0, fresh.x0, atol=1e-15)
+    np.testing.assert_allclose(mg.element_offset, fresh.element_offset, atol=1e-15)
+    fe.rebind(mg)
     np.testing.assert_allclose(fe.residual(q), ForceEvaluator(fresh).residual(q), atol=1e-9)
-    np.testing.assert_allclose(m.x0, fresh.x0, atol=1e-15)
+    fe.rebind(m)
+    np.testing.assert_array_equal(fe.residual(q), r0)
     with pytest.raises(ModelError, match="imposed strain"):
-        cond.slow_residual(q[:, cond.slow])
+        cond.rebind(mg)
 
 
 def test_a_stuck_metropolis_chain_is_warned_about():

@@ -277,7 +277,9 @@ def test_a_diverging_driven_run_stops_at_its_bounds(monkeypatch):
         return type(new)(q=new.q + 10.0, t=new.t, step=new.step, rng=new.rng, extra=new.extra)
 
     monkeypatch.setattr(Implicit, "step", runaway)
-    with pytest.raises(RuntimeError, match=r"physical bounds by step 100 .*member 0"):
+    with pytest.raises(
+        RuntimeError, match=r"omega = 30.*physical bounds between step 0 .*and step 100 .*member 0"
+    ):
         oscillatory_moduli(
             thermal_lattice(2, 1), [30.0], cycles=1, transient=1, steps_per_cycle=100
         )
@@ -298,19 +300,19 @@ def test_rheology_cli_subtraction_flag(tmp_path, capsys):
 def test_an_interrupted_rheology_run_keeps_its_finished_frequencies(tmp_path, monkeypatch, capsys):
     """SIGINT during the third frequency: exit 130, moduli.* hold the two finished ones
     (``"complete": false``), with the steps per cycle and members each actually used."""
-    import femld.networks.rheology as rheo
+    from femld.integrators.implicit import Implicit
 
     p = tmp_path / "lat.yaml"
     p.write_text(lattice_scene().to_yaml())
-    real, count = rheo._driven_step, []
+    real, count = Implicit.step, []
 
-    def stop_in_the_third(model, integ, *a, **kw):
+    def stop_in_the_third(self, state):
         count.append(1)
         if len(count) > 2 * 2 * 16 + 3:  # two frequencies of 2 cycles x 16 steps, then 3 steps
             raise KeyboardInterrupt
-        return real(model, integ, *a, **kw)
+        return real(self, state)
 
-    monkeypatch.setattr(rheo, "_driven_step", stop_in_the_third)
+    monkeypatch.setattr(Implicit, "step", stop_in_the_third)
     out = tmp_path / "out"
     args = ["rheology", str(p), "--omega", "0.1:10:3", "--amplitude", "1e-4", "--cycles", "1"]
     args += ["--transient", "1", "--steps-per-cycle", "16", "--out", str(out), "--quiet"]

@@ -41,6 +41,11 @@ class State:
         ``tangent: shared`` keeps the state its shared tangent was linearised about).  Part of
         the state: checkpoints store every entry, so that a run split at any step, or resumed
         from a checkpoint, repeats the uninterrupted run bitwise.
+    params : dict of str to float
+        The run's time-dependent control parameters at ``t`` (OpenMM's context parameters):
+        ``"strain"``, the shear strain a protocol imposes (:mod:`femld.protocols`), which the
+        forces of this state are evaluated at.  Empty for a run without a protocol.  Part of
+        the state: checkpoints store it.
     """
 
     q: np.ndarray
@@ -49,6 +54,7 @@ class State:
     rng: np.random.Generator
     accepted: np.ndarray | None = None
     extra: dict[str, np.ndarray] = field(default_factory=dict)
+    params: dict[str, float] = field(default_factory=dict)
 
     @classmethod
     def initial(cls, model, ensemble: int, seed: int, q0: np.ndarray | None = None) -> State:
@@ -82,6 +88,9 @@ class Integrator(ABC):
     default_theta: ClassVar[float | None] = 0.5
     #: random numbers drawn per member and step (the memory estimate counts them)
     n_random: int = 0
+    #: True when the integrator can follow a time-dependent imposed strain
+    #: (:meth:`rebind`, driven by a :mod:`femld.protocols` protocol)
+    driven_strain: ClassVar[bool] = False
 
     def __init__(self, model, dt: float, **options: Any):
         self.check_options(options)
@@ -142,6 +151,21 @@ class Integrator(ABC):
         """An option of this integrator that lowers its memory, for the out-of-memory message
         (empty when there is none)."""
         return ""
+
+    def forcing_fraction(self) -> float:
+        """Where in a step its forces are evaluated, as a fraction of ``dt`` (the theta of a
+        theta-method): a protocol imposes the strain of ``t + fraction dt`` for the step."""
+        return 1.0
+
+    def rebind(self, model) -> None:
+        """Step from now on on ``model``, the model this integrator was built for under
+        another imposed strain (:meth:`femld.model.Model.at_strain`).  Only integrators with
+        :attr:`driven_strain` can."""
+        raise ModelError(
+            f"integrator {self.name!r} cannot follow a time-dependent strain (a driven run has "
+            "no stationary law for a Metropolis test, and an explicit step would need dt below "
+            "the stiff modes); use the implicit integrator"
+        )
 
     @abstractmethod
     def step(self, state: State) -> State:

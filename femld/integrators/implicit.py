@@ -100,6 +100,7 @@ class Implicit(Integrator):
     )
     DENSE_MAX: ClassVar[int] = 400
     BLOCK_FLOATS: ClassVar[int] = 2_000_000
+    driven_strain: ClassVar[bool] = True
 
     def samples_exactly(self) -> bool:
         """Exact stationary law on linear models with the consistent noise, at ``theta = 1/2``
@@ -114,6 +115,25 @@ class Implicit(Integrator):
 
     def per_member_tangents(self) -> bool:
         return not self.model.linear and self.dense and not self.shared
+
+    def forcing_fraction(self) -> float:
+        return self.theta
+
+    def rebind(self, model) -> None:
+        """Step on ``model`` (:meth:`femld.model.Model.at_strain` of the model this step was
+        built for): the nonlinear path's force and tangent evaluators and its fast-DOF
+        solver follow the prescribed DOFs; the drag, noise and reference Hessian of the
+        drag-free block do not depend on them."""
+        if not self.nonlinear:
+            raise ModelError(
+                "a time-dependent strain needs an extensible model (material.EA): the linear "
+                "path's step matrices hold the prescribed displacement"
+            )
+        self.model = model
+        self._fe.rebind(model)
+        self._ta.rebind(model)
+        if self._fast_newton is not None:
+            self._fast_newton.rebind(model)
 
     def memory_advice(self) -> str:
         return "" if self.shared else "use integrator option tangent: shared"

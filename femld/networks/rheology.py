@@ -3,8 +3,9 @@ Green--Kubo.
 
 **Oscillatory shear** (:func:`oscillatory_moduli`).  The strain ``gamma(t) = gamma_0 sin(omega t)``
 is imposed through the Lees--Edwards offset of a periodic cell (``model.periodic``) or the plate
-of a ``model.shear`` scene, with :meth:`femld.model.Model.impose_strain` before every step (at
-``t_n + theta dt``, where the ``implicit`` step evaluates its forcing).  After ``transient``
+of a ``model.shear`` scene by an :class:`femld.protocols.OscillatoryStrain` driving a
+:class:`femld.simulation.Simulation` (the strain at ``t_n + theta dt``, where the ``implicit``
+step evaluates its forcing, held in the state's ``params``).  After ``transient``
 cycles the conjugate stress ``s(t)`` is projected on whole cycles,
 
 .. math::
@@ -42,25 +43,31 @@ import csv
 import json
 import math
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 
-from ..api import build_integrator
-from ..assembly import FastEquilibrium, _block_diag
+from .. import registry
+from ..api import build_integrator, build_simulation
+from ..assembly import _block_diag
 from ..errors import ConvergenceError, ModelError
 from ..integrators.base import State
 from ..linalg import sparse_solve
 from ..model import Model
-from ..scene import IntegratorSpec, Scene
-from ..simulation import physical_bounds
-from ..start import initial_states
+from ..observables import BoundObservable, Observable
+from ..protocols import OscillatoryStrain
+from ..reporters.base import Reporter
+from ..scene import IntegratorSpec, RunSpec, Scene
+from ..simulation import NonFiniteError, StepFailedError
+from ..start import default_start, initial_states
 from .periodic import strain_direction
 
 __all__ = [
     "ModuliTable",
     "conjugate_stress",
+    "stress_observable",
+    "STRESS_KEY",
     "oscillatory_moduli",
     "green_kubo_moduli",
     "parse_omegas",
@@ -211,36 +218,50 @@ def parse_omegas(text: str) -> np.ndarray:
 
 
 # -- the stress conjugate to the imposed strain ----------------------------------------------------
-def conjugate_stress(model: Model) -> tuple[Callable[[np.ndarray], np.ndarray], float, str]:
-    """``s(q)`` (B,) conjugate to the imposed strain, its volume ``V`` and unit label.
+#: observable key of the conjugate stress in a rheology run's samples
+STRESS_KEY = "conjugate_stress"
+
+
+def stress_observable(model: Model) -> tuple[BoundObservable, float, str]:
+    """The stress conjugate to the imposed strain as a bound observable (key
+    :data:`STRESS_KEY`, values (B,)), its volume ``V`` and unit label.
 
     Periodic cell: ``s = (1/V) dU/dgamma`` at fixed non-affine displacement, ``V`` the cell
     area or volume.  Plate (``model.shear``): ``tau = F / H^2`` (the paper's convention),
-    ``dU/dgamma = F H``, so ``V = H^3``.
+    ``dU/dgamma = F H``, so ``V = H^3``.  It is evaluated on the model the run hands it, the
+    model under the state's strain (:meth:`femld.simulation.Simulation.model_at`).
     """
     if model.periodic is not None:
-        b = strain_direction(model)
+        b = strain_direction(model)  # independent of gamma
         V = model.periodic.volume
 
-        def s(q):
-            fe = model.elements.internal_force(model.element_dofs(model.full(q)))
-            return fe.reshape(len(q), -1) @ b / V
+        def fn(m, x, _fi):
+            fe = m.elements.internal_force(m.element_dofs(x))
+            return fe.reshape(len(x), -1) @ b / V
 
         unit = "energy / area" if model.dimension == 2 else "energy / volume"
-        return s, V, unit
-    if model.shear is not None:
+    elif model.shear is not None:
         from ..observables import plate_force
 
         H = model.shear.height
 
-        def s(q):
-            return plate_force(model, model.full(q)) / H**2
+        def fn(m, x, _fi):
+            return plate_force(m, x) / H**2
 
-        return s, H**3, "force / length^2 (tau = F / H^2)"
-    raise ModelError(
-        "rheology needs an imposed strain: give model.periodic: {box: [...]} (Lees-Edwards) "
-        "or model.shear: {gamma: 0} (the plate)"
-    )
+        V, unit = H**3, "force / length^2 (tau = F / H^2)"
+    else:
+        raise ModelError(
+            "rheology needs an imposed strain: give model.periodic: {box: [...]} (Lees-Edwards) "
+            "or model.shear: {gamma: 0} (the plate)"
+        )
+    obs = Observable(name=STRESS_KEY, fn=fn, doc="stress conjugate to the imposed strain")
+    return BoundObservable(key=STRESS_KEY, obs=obs, filament_index=None), V, unit
+
+
+def conjugate_stress(model: Model) -> tuple[Callable[[np.ndarray], np.ndarray], float, str]:
+    """``s(q)`` (B,) of :func:`stress_observable` at the model's own strain, ``V`` and unit."""
+    obs, V, unit = stress_observable(model)
+    return (lambda q: obs(model, model.full(q))), V, unit
 
 
 def _integrator_spec(scene: Scene, for_what: str) -> IntegratorSpec:
@@ -276,8 +297,15 @@ def oscillatory_moduli(
     burn_in_steps: int = 200,
     start: np.ndarray | None = None,
     on_point: Callable[[ModuliTable], None] | None = None,
+    reporters: Callable[[int, float, int], Sequence[Reporter]] | None = None,
 ) -> ModuliTable:
     """G', G'' from imposed ``gamma_0 sin(omega t)`` (see the module docstring).
+
+    Each frequency is one :class:`~femld.simulation.Simulation` driven by an
+    :class:`~femld.protocols.OscillatoryStrain` (two with ``subtraction``), so it has the
+    bounds, interrupts, thread policy and checkpoints of every run; ``reporters(k, omega,
+    drive)`` gives the reporters of frequency ``k`` (``drive`` 0, or 1 for the subtraction's
+    ``-gamma_0`` run), e.g. a :class:`~femld.recording.checkpoint.CheckpointReporter`.
 
     ``on_point`` is called with the table so far (``info["complete"]`` False) after every
     frequency: the command line writes it, so an interrupt keeps the finished frequencies.
@@ -296,12 +324,13 @@ def oscillatory_moduli(
     off equilibrium relax within the ``transient`` cycles.  ``start`` (B, n_red) replaces the
     scene's start draw (states prepared elsewhere, e.g. a previous run's final states).
 
-    The run uses the ``implicit`` integrator: the scene's, or, where the scene gives another
-    one (``metropolis`` samples equilibrium only; a driven protocol has no stationary
-    distribution for its test), ``implicit`` theta = 1/2 at the scene's ``dt`` with a warning
-    (``strict_integrator=False`` refuses instead); without an integrator section, theta = 1/2
-    at ``dt = 2 pi / (max(omega) steps_per_cycle)``.  That ``dt`` is the finest step used:
-    each frequency runs
+    The run uses the scene's integrator where it can follow a driven strain
+    (:attr:`~femld.integrators.base.Integrator.driven_strain`: ``implicit``), or, where the
+    scene gives another one (``metropolis`` samples equilibrium only; a driven protocol has no
+    stationary distribution for its test), ``implicit`` theta = 1/2 at the scene's ``dt``
+    with a warning (``strict_integrator=False`` refuses instead); without an integrator
+    section, theta = 1/2 at ``dt = 2 pi / (max(omega) steps_per_cycle)``.  That ``dt`` is
+    the finest step used: each frequency runs
     ``N = min(steps_per_cycle, floor(2 pi / (omega dt)))`` steps per cycle of ``dt_omega = 2 pi
     / (omega N)`` (implicit steps are stable at any size; the steady response error is set by
     ``omega dt_omega = 2 pi / N``).  ``omega > pi / dt`` (beyond the Nyquist limit of ``dt``)
@@ -316,10 +345,11 @@ def oscillatory_moduli(
         spec = IntegratorSpec(
             type="implicit", dt=2 * math.pi / (float(omegas.max()) * steps_per_cycle), theta=0.5
         )
-    elif spec.type != "implicit":
+    elif not registry.integrators.get(spec.type).driven_strain:
         if not strict_integrator:
             raise ModelError(
-                f"oscillatory shear runs the implicit integrator (the scene has {spec.type!r})"
+                f"oscillatory shear runs an integrator that can follow a time-dependent strain, "
+                f"e.g. implicit (the scene has {spec.type!r})"
             )
         warns.append(
             f"oscillatory shear runs implicit theta = 1/2 at the scene's dt = {spec.dt:g}: the "
@@ -341,7 +371,6 @@ def oscillatory_moduli(
             f"integrator.dt = {spec.dt:g}: a step cannot resolve that oscillation; lower the "
             "largest --omega or the time step"
         )
-    theta = float(spec.options.get("theta", 0.5))
     run = scene.run
     B = 1 if run is None else int(run.ensemble)
     seed = 0 if run is None else int(run.seed)
@@ -365,11 +394,21 @@ def oscillatory_moduli(
             "complete": complete,
         }
 
+    model = scene.compile()  # immutable: the strain of each step lives in the run's state
+    _check_model(model)
+    stress, V, unit = stress_observable(model)
+    g_start = model.imposed_strain
+    q_start = None
+    if start is not None:
+        q_start = np.array(start, float)
+        if q_start.shape != (B, model.n_red):
+            raise ModelError(
+                f"start has shape {q_start.shape}; give (run.ensemble, n_red) = ({B}, "
+                f"{model.n_red}) states"
+            )
+    elif run is not None and model.bath is not None:
+        q_start = initial_states(model, run.model_copy(update={"ensemble": B}))
     for k, w in enumerate(omegas):
-        model = scene.compile()
-        _check_model(model)
-        s_of, V, unit = conjugate_stress(model)
-        g_start = model.imposed_strain
         # steps_per_cycle steps per period, but no step finer than the scene's dt unless that
         # leaves fewer than MIN_STEPS_PER_CYCLE: such a point is run with the finer step (an
         # implicit step is stable at any size; a cycle of 3 steps gave G' = -7360 +/- 34800)
@@ -381,77 +420,41 @@ def oscillatory_moduli(
             )
             N = MIN_STEPS_PER_CYCLE
         dt = 2 * math.pi / (w * N)
-        integ = build_integrator(model, spec.model_copy(update={"dt": dt}))
-        q0 = None
-        if start is not None:
-            q0 = np.array(start, float)
-            if q0.shape != (B, model.n_red):
-                raise ModelError(
-                    f"start has shape {q0.shape}; give (run.ensemble, n_red) = ({B}, "
-                    f"{model.n_red}) states"
-                )
-        elif run is not None and model.bath is not None:
-            q0 = initial_states(model, run.model_copy(update={"ensemble": B}))
-        st = State.initial(model, B, seed + k, q0=q0)
+        st = State.initial(model, B, seed + k, q0=q_start)
         if burn_in > 0:
-            st = _burn_in(model, spec, st, burn_in, burn_in_steps, w)
-        # the subtraction twin: its own model (the strain is a model property), the same
-        # state and the same random stream, driven with the opposite sign
-        twin = None
-        if subtraction:
-            model_m = scene.compile()
-            integ_m = build_integrator(model_m, spec.model_copy(update={"dt": dt}))
-            st_m = State(q=st.q.copy(), t=st.t, step=st.step, rng=copy.deepcopy(st.rng))
-            fast_m = FastEquilibrium(model_m, model_m.fast_axial) if len(model.fast_axial) else None
-            s_of_m = conjugate_stress(model_m)[0]
-            twin = [model_m, integ_m, st_m, fast_m]
-        bounds = _driven_bounds(model, st.q, g_start, amplitude)
-        n_meas = cycles * N
-        s = np.empty((n_meas, B))
-        tt = np.empty(n_meas)
+            st = _burn_in(scene, model, spec, st, burn_in, burn_in_steps, w)
         n_total = (transient + cycles) * N
-        # The drag-free DOFs follow the strain instantly, so they are brought to equilibrium
-        # whenever the strain changes: at the step's forcing strain gamma(t_n + theta dt)
-        # before it (the step condenses them about an equilibrium start: a start off
-        # equilibrium by the strain increment loses 1 - theta of that increment, a first-order
-        # error in dt that made G'' five times too large at EA = 1e6, theta = 1/2), and at
-        # gamma(t_{n+1}) after it, where the stress is measured.
-        fast = FastEquilibrium(model, model.fast_axial) if len(model.fast_axial) else None
-        for n in range(n_total):
-            t = (n + 1) * dt
-            d_mid = amplitude * math.sin(w * (n + theta) * dt)  # the step's forcing strain
-            d_end = amplitude * math.sin(w * t)
-            try:
-                st = _driven_step(model, integ, fast, st, g_start + d_mid, g_start + d_end)
-                if twin is not None:
-                    twin[2] = _driven_step(
-                        twin[0], twin[1], twin[3], twin[2], g_start - d_mid, g_start - d_end
-                    )
-            except ConvergenceError as e:
-                raise ConvergenceError(
-                    f"oscillatory shear at omega = {w:.4g}, amplitude gamma_0 = {amplitude:g}, "
-                    f"step "
-                    f"{n + 1} of {n_total} (t = {(n + 1) * dt:.4g}): {e}; a smaller --amplitude "
-                    "keeps the drive in the linear regime the moduli describe; otherwise lower "
-                    "integrator.dt or use tangent: per-member"
-                ) from None
-            if n + 1 > transient * N:
-                j = n + 1 - transient * N - 1
-                s[j] = s_of(st.q)
-                if twin is not None:
-                    s[j] = 0.5 * (s[j] - s_of_m(twin[2].q))
-                tt[j] = t
-            if (n + 1) % N == 0 or n + 1 == n_total:
-                _check_bounds(model, st.q, bounds, w, n + 1, t)
-                if twin is not None:
-                    _check_bounds(twin[0], twin[2].q, bounds, w, n + 1, t)
-            if not np.all(np.isfinite(st.q)) or (
-                twin is not None and not np.all(np.isfinite(twin[2].q))
-            ):
-                raise RuntimeError(
-                    f"oscillatory shear at omega = {w:.4g}: the state went non-finite at step "
-                    f"{n + 1} (t = {(n + 1) * dt:.4g}); lower integrator.dt"
-                )
+        run_w = RunSpec(
+            t_end=n_total * dt,
+            burn_in=transient * N * dt,
+            ensemble=B,
+            seed=seed + k,
+            sample_every=1,
+        )
+        # the subtraction technique: the same state and random stream driven with -gamma_0
+        drives = [(amplitude, st.q, st.rng)]
+        if subtraction:
+            drives.append((-amplitude, st.q.copy(), copy.deepcopy(st.rng)))
+        s = 0.0
+        for sign, (amp, q0, rng) in enumerate(drives):
+            sim = build_simulation(
+                scene,
+                model,
+                reporters(k, w, sign) if reporters is not None else (),
+                integrator=build_integrator(model, spec.model_copy(update={"dt": dt})),
+                run=run_w,
+                observe=[],
+                start=q0,
+                start_label="given state" if start is not None else default_start(model, run_w),
+                rng=rng,
+                extra_observables=[stress],
+                protocol=OscillatoryStrain(g_start, amp, w),
+                bounds_every=N,  # once per cycle: the energy bound costs an energy per check
+            )
+            res = _driven_run(sim, f"oscillatory shear at omega = {w:.4g}, amplitude {amp:g}")
+            part = res.samples[STRESS_KEY][transient * N + 1 :]
+            s = part if sign == 0 else 0.5 * (s - part)
+            tt = res.times[transient * N + 1 :]
         # per member and cycle, then the spread of the members
         sn, cs = np.sin(w * tt), np.cos(w * tt)
         per = s.reshape(cycles, N, B)
@@ -478,14 +481,14 @@ def oscillatory_moduli(
     return _with_info(table, info(True))
 
 
-def _gk_resolution(model, T: float, window: float) -> tuple[float | None, bool, list[str]]:
+def _gk_resolution(
+    tau_1: float | None, T: float, window: float
+) -> tuple[float | None, bool, list[str]]:
     """Whether a Green-Kubo run of length ``T`` with correlation window ``window`` resolves the
     stress's slowest relaxation ``tau_1``; a truncated tail or a variance taken about a short
     run's own mean is a bias no error bar shows (t_run = 8.2e-4 against tau_1 = 3.7e-3 gave
-    G' 4.7x too large).  Returns ``(tau_1, resolved, warnings)``."""
-    from ..timestep import slowest_relaxation_time
-
-    tau_1 = slowest_relaxation_time(model)
+    G' 4.7x too large).  ``tau_1`` is the run's (:attr:`femld.simulation.Simulation.tau_1`;
+    this check supersedes its short-run caution).  Returns ``(tau_1, resolved, warnings)``."""
     resolved = tau_1 is None or (T >= GK_RUN_TAU * tau_1 and window >= GK_WINDOW_TAU * tau_1)
     if resolved:
         return tau_1, True, []
@@ -509,80 +512,58 @@ def _with_info(table: ModuliTable, info: dict) -> ModuliTable:
     return table
 
 
-def _driven_step(model: Model, integ, fast, st: State, g_mid: float, g_end: float) -> State:
-    """One step under the strain ``g_mid`` (its forcing time), ending at ``g_end``."""
-    model.impose_strain(g_mid)
-    if fast is not None:
-        st = replace(st, q=fast.solve(st.q)[0])
-    st = integ.step(st)
-    model.impose_strain(g_end)
-    if fast is not None:
-        st = replace(st, q=fast.solve(st.q)[0])
-    return st
-
-
-def _driven_bounds(model: Model, q: np.ndarray, g0: float, amplitude: float):
-    """:func:`femld.simulation.physical_bounds` of the start, the energy bound raised by twice
-    the energy an affine strain ``amplitude`` adds at fixed non-affine displacement (an upper
-    bound on the elastic energy the drive stores; the drag dissipates the rest)."""
-    from ..assembly import total_energy
-
-    x_bound, E_bound = physical_bounds(model, q)
-    if E_bound is not None:
-        E0 = float(np.max(total_energy(model, q)))
-        model.impose_strain(g0 + amplitude)
-        E1 = float(np.max(total_energy(model, q)))
-        model.impose_strain(g0)
-        E_bound += 2.0 * max(0.0, E1 - E0)
-    return x_bound, E_bound
-
-
-def _check_bounds(model: Model, q, bounds, w: float, n: int, t: float) -> None:
-    """Stop a driven run whose state left its bounds (a diverging step often stays finite
-    for a long while, and its moduli would be garbage of any size)."""
-    from ..assembly import total_energy
-
-    x_bound, E_bound = bounds
-    nd = model.node_dofs
-    trans = np.asarray(model.elements.translation_dofs)
-    du = (model.full(q) - model.x0).reshape(len(q), -1, nd)[:, :, trans]
-    u = np.abs(du).max(axis=(1, 2))
-    what = None
-    if np.any(u > x_bound):
-        b = int(np.argmax(u))
-        what = f"member {b}: a displacement of {u[b]:.3g} exceeds 100 model sizes ({x_bound:.3g})"
-    elif E_bound is not None:
-        E = total_energy(model, q)
-        if np.any(E > E_bound):
-            b = int(np.argmax(E))
-            what = (
-                f"member {b}: energy {E[b]:.4g} above the bound {E_bound:.4g} (starting energy "
-                "+ 100 n_dof kT + twice the affine energy of the amplitude)"
-            )
-    if what is not None:
-        raise RuntimeError(
-            f"oscillatory shear at omega = {w:.4g}: the state left its physical bounds by step "
-            f"{n} (t = {t:.4g}), {what}; the implicit step is unstable for this model at this "
-            "dt: raise --steps-per-cycle or lower integrator.dt; no moduli were written"
-        )
-
-
-def _burn_in(model: Model, spec: IntegratorSpec, st: State, T: float, n: int, w: float) -> State:
-    """``n`` steps of implicit theta = 1 over time ``T`` at the starting strain."""
-    bounds = physical_bounds(model, st.q)
-    opts = {**spec.options, "theta": 1.0}
-    integ = build_integrator(model, IntegratorSpec(type="implicit", dt=T / n, **opts))
+def _driven_run(sim, what: str):
+    """Run a rheology :class:`~femld.simulation.Simulation`; a failed or runaway step is
+    reported with ``what`` (the frequency and amplitude) and the remedy, as the error the
+    command line maps to its exit code (an interrupt passes through with its partial result).
+    """
     try:
-        for _ in range(n):
-            st = integ.step(st)
-    except ConvergenceError as e:
+        return sim.run()
+    except StepFailedError as e:
         raise ConvergenceError(
-            f"burn-in before omega = {w:.4g} (dt = {T / n:.4g}): {e}; raise burn_in_steps"
+            f"{what}: {e}; a smaller --amplitude keeps the drive in the linear regime the "
+            "moduli describe; otherwise lower integrator.dt or use tangent: per-member"
         ) from None
-    if not np.all(np.isfinite(st.q)):
-        raise RuntimeError(f"burn-in before omega = {w:.4g}: the state went non-finite")
-    _check_bounds(model, st.q, bounds, w, n, T)
-    return State(q=st.q, t=0.0, step=0, rng=st.rng)
+    except NonFiniteError as e:  # non-finite or out of its physical bounds
+        raise RuntimeError(
+            f"{what}: {e}; raise --steps-per-cycle or lower integrator.dt; no moduli were "
+            "written for this frequency"
+        ) from None
+
+
+def _burn_in(scene, model, spec: IntegratorSpec, st: State, T: float, n: int, w: float) -> State:
+    """``n`` steps of implicit theta = 1 over time ``T`` at the starting strain, from ``st``;
+    returns the end state at ``t = 0`` with the random stream where it is."""
+    opts = {**spec.options, "theta": 1.0}
+    sim = build_simulation(
+        scene,
+        model,
+        integrator=build_integrator(model, IntegratorSpec(type="implicit", dt=T / n, **opts)),
+        run=RunSpec(t_end=T, ensemble=st.q.shape[0], sample_every=n),
+        observe=[],
+        start=st.q,
+        rng=st.rng,
+    )
+    end = _driven_run(sim, f"burn-in before omega = {w:.4g} (dt = {T / n:.4g})").state
+    return State(q=end.q, t=0.0, step=0, rng=end.rng)
+
+
+class _At(Reporter):
+    """Calls ``fn(snapshot)`` at steps ``first, first + period, ...``."""
+
+    def __init__(self, fn: Callable, first: int, period: int):
+        super().__init__(period)
+        self.fn, self.first, self.period = fn, int(first), int(period)
+
+    def next_step(self, step: int, n_steps: int) -> int:
+        j = max(0, -(-(step + 1 - self.first) // self.period))
+        return min(self.first + j * self.period, n_steps)
+
+    def wants(self, step: int, n_steps: int) -> bool:
+        return step >= self.first and (step - self.first) % self.period == 0
+
+    def report(self, sim, snap) -> None:
+        self.fn(snap)
 
 
 def _born(model: Model, q: np.ndarray, b: np.ndarray) -> np.ndarray:
@@ -604,6 +585,23 @@ def _born(model: Model, q: np.ndarray, b: np.ndarray) -> np.ndarray:
     return out
 
 
+def _check_gk_model(model: Model) -> None:
+    """Refuse a model Green-Kubo does not apply to (before any work)."""
+    _check_model(model)
+    if model.periodic is None:
+        raise ModelError(
+            "Green-Kubo moduli need a periodic cell (model.periodic): the plate protocol's "
+            "fixed-strain ensemble has edge terms; use the oscillatory method there"
+        )
+    if model.bath is None:
+        raise ModelError(
+            "Green-Kubo moduli come from thermal fluctuations; add model.bath (or use the "
+            "oscillatory method, which works at zero temperature)"
+        )
+    if model.imposed_strain != 0.0:
+        raise ModelError("Green-Kubo moduli are taken about gamma = 0; set periodic.gamma: 0")
+
+
 def green_kubo_moduli(
     scene: Scene,
     omegas: Sequence[float],
@@ -619,19 +617,7 @@ def green_kubo_moduli(
     correlation is integrated up to ``t_max`` (default a quarter of the run)."""
     spec = _integrator_spec(scene, "Green-Kubo")
     model = scene.compile()
-    _check_model(model)
-    if model.periodic is None:
-        raise ModelError(
-            "Green-Kubo moduli need a periodic cell (model.periodic): the plate protocol's "
-            "fixed-strain ensemble has edge terms; use the oscillatory method there"
-        )
-    if model.bath is None:
-        raise ModelError(
-            "Green-Kubo moduli come from thermal fluctuations; add model.bath (or use the "
-            "oscillatory method, which works at zero temperature)"
-        )
-    if model.imposed_strain != 0.0:
-        raise ModelError("Green-Kubo moduli are taken about gamma = 0; set periodic.gamma: 0")
+    _check_gk_model(model)
     run = scene.run
     if run is None and t_run is None:
         raise ModelError("Green-Kubo needs run.t_end (or t_run) and run.ensemble")
@@ -655,28 +641,44 @@ def green_kubo_moduli(
             f"omega = {omegas.max():.4g} lies beyond the Nyquist limit pi / (every dt) = "
             f"{nyq:.4g} of the sampling; lower the largest --omega or sample more often"
         )
-    s_of, V, unit = conjugate_stress(model)
+    stress, V, unit = stress_observable(model)
     kT = model.bath.kT
     b = strain_direction(model)
-    integ = build_integrator(model, spec)
     q0 = initial_states(model, run) if run is not None else None
-    st = State.initial(model, B, seed, q0=q0)
-    s = np.empty((n_samp, B))
     born = np.zeros(B)
     # the Born term is a plain average: 256 evenly spaced samples give it to far below the
     # error of the correlation integral, at a fraction of the cost of one per sample
     born_every = max(1, n_samp // 256)
     n_born = 0
-    for i in range(n_samp):
-        st = integ.advance(st, every)
-        s[i] = s_of(st.q)
-        if i % born_every == 0:
-            born += _born(model, st.q, b) / V
-            n_born += 1
-        if not np.all(np.isfinite(st.q)):
-            raise RuntimeError(f"Green-Kubo run went non-finite at sample {i + 1}")
-        if progress and (i + 1) % max(1, n_samp // 10) == 0:
-            progress(f"green-kubo: {i + 1}/{n_samp} samples")
+
+    def add_born(snap) -> None:
+        nonlocal born, n_born
+        born = born + _born(model, snap.q, b) / V
+        n_born += 1
+
+    reps = [_At(add_born, every, born_every * every)]
+    if progress:
+        tenth = max(1, n_samp // 10)
+        reps.append(
+            _At(
+                lambda sn: progress(f"green-kubo: {sn.step // every}/{n_samp} samples"),
+                tenth * every,
+                tenth * every,
+            )
+        )
+    sim = build_simulation(
+        scene,
+        model,
+        reps,
+        integrator=build_integrator(model, spec),
+        run=RunSpec(t_end=n_samp * every * dt, ensemble=B, seed=seed, sample_every=every),
+        observe=[],
+        start=q0,
+        start_label=None if q0 is None else default_start(model, run),
+        extra_observables=[stress],
+    )
+    res = _driven_run(sim, "green-kubo")
+    s = res.samples[STRESS_KEY][1:]  # the samples after each block of `every` steps
     born /= n_born
     ds = s - s.mean(axis=0)
     # per-member autocorrelation by FFT (zero-padded: no wrap-around)
@@ -692,7 +694,7 @@ def green_kubo_moduli(
     wts = np.full(m + 1, tau)
     wts[0] = wts[-1] = 0.5 * tau
     table = ModuliTable()
-    tau_1, resolved, warns = _gk_resolution(model, T, m * tau)
+    tau_1, resolved, warns = _gk_resolution(sim.tau_1, T, m * tau)
     for w in omegas:
         ker = np.exp(-1j * w * lags) * wts
         Gs = born - (V / kT) * acf[0] + 1j * w * (V / kT) * (ker @ acf[: m + 1])

@@ -54,6 +54,8 @@ __all__ = [
 CK_FORMAT = 1
 #: checkpoint entries holding :attr:`State.extra` (the integrator's own state)
 EXTRA_PREFIX = "extra__"
+#: checkpoint entries holding :attr:`State.params` (a protocol's control parameters)
+PARAM_PREFIX = "param__"
 
 
 class CheckpointError(SceneError):
@@ -173,6 +175,7 @@ class Checkpoint:
     options: dict[str, Any] = field(default_factory=dict)
     accepted: np.ndarray | None = None  #: accepted moves per member (Metropolis integrators)
     extra: dict[str, np.ndarray] = field(default_factory=dict)  #: the integrator's own state
+    params: dict[str, float] = field(default_factory=dict)  #: a protocol's control parameters
     _samples: bytes = b""
 
     @property
@@ -191,6 +194,7 @@ class Checkpoint:
             rng=_rng_from_state(self.rng_state),
             accepted=acc,
             extra={k: v.copy() for k, v in self.extra.items()},
+            params=dict(self.params),
         )
 
     @property
@@ -267,6 +271,11 @@ def load_checkpoint(path) -> Checkpoint:
             k.removeprefix(EXTRA_PREFIX): np.asarray(v)
             for k, v in arrays.items()
             if k.startswith(EXTRA_PREFIX)
+        },
+        params={
+            k.removeprefix(PARAM_PREFIX): float(v[()])
+            for k, v in arrays.items()
+            if k.startswith(PARAM_PREFIX)
         },
     )
     sp = samples_path(path)
@@ -402,6 +411,8 @@ class CheckpointReporter(Reporter):
             arrays["accepted"] = np.array(snap.accepted, np.int64)
         for k, v in (snap.extra or {}).items():  # and so is the integrator's own state
             arrays[EXTRA_PREFIX + k] = np.array(v)
+        for k, v in (snap.params or {}).items():  # and the protocol's control parameters
+            arrays[PARAM_PREFIX + k] = np.array(float(v))
         _write_atomic(self.path, arrays)
         self.written.append(int(snap.step))
 

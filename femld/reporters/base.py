@@ -41,6 +41,8 @@ class Snapshot:
     accepted: np.ndarray | None = None
     #: the integrator's own state (:attr:`femld.integrators.base.State.extra`)
     extra: dict = field(default_factory=dict)
+    #: the run's control parameters (:attr:`femld.integrators.base.State.params`)
+    params: dict = field(default_factory=dict)
 
 
 class Reporter:
