@@ -88,11 +88,23 @@ _HINTS = {
 _SUBFIELD = re.compile(r"^(filaments|bath|drag|supports|loads)\b[\[.\s]")
 
 
+def _path(loc) -> str:
+    """A pydantic error location in the notation of femld's own messages:
+    ``model.filaments[0].material.EI`` (an index in brackets, not ``filaments.0``)."""
+    out = ""
+    for p in loc:
+        if isinstance(p, int):
+            out += f"[{p}]"
+        elif not str(p).startswith("function-"):
+            out += f".{p}" if out else str(p)
+    return out
+
+
 def format_validation_error(err) -> str:
     """One readable paragraph per pydantic error: ``field.path: message (fix)``."""
     parts = []
     for e in err.errors():
-        loc = ".".join(str(p) for p in e["loc"] if not str(p).startswith("function-"))
+        loc = _path(e["loc"])
         msg = e["msg"].removeprefix("Value error, ")
         hint = _HINTS.get(e["type"])
         # a message that starts with the field below ``loc`` continues its path

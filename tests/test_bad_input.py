@@ -238,7 +238,7 @@ VALUES = {
         lambda d: d["model"]["loads"].append(
             {"type": "point", "filament": "f1", "at": 2, "force": [0.0, INF]}
         ),
-        ["loads.0.point.force.1", "finite number"],
+        ["loads[0].point.force[1]", "finite number"],
     ),
     "load huge": (
         lambda d: d["model"]["loads"].append(
@@ -248,13 +248,13 @@ VALUES = {
     ),
     "point nan": (
         lambda d: d["model"]["filaments"][0].update(points=[[0.0, 0.0], [NAN, 0.0]]),
-        ["points.1.0", "finite number"],
+        ["points[1][0]", "finite number"],
     ),
     "displacement inf": (
         lambda d: d["model"]["supports"].__setitem__(
             1, {"type": "prescribed", "filament": "f1", "at": "end", "displacement": [0.0, INF]}
         ),
-        ["displacement.1", "finite number"],
+        ["displacement[1]", "finite number"],
     ),
 }
 

@@ -160,8 +160,13 @@ def test_rheology_bad_input(tmp_path, capsys):
         oscillatory_moduli(
             lattice_scene(integrator={"type": "metropolis", "dt": 1e-3}),
             [1.0],
-            strict_integrator=False,
+            strict_integrator=True,
         )
+    for bad, what in ((["--integrator", "metropolis"], "follow a time-dependent strain"),
+                      (["--theta", "0.2"], "--theta")):  # fmt: skip
+        assert femld_cli(["rheology", str(p), *bad, "--out", str(tmp_path / "o")]) == 2
+        err = capsys.readouterr().err
+        assert what in err and "Traceback" not in err, err
     with pytest.raises(ModelError, match="amplitude"):
         oscillatory_moduli(lattice_scene(), [1.0], amplitude=-1.0)
 
@@ -281,8 +286,61 @@ def test_a_diverging_driven_run_stops_at_its_bounds(monkeypatch):
         RuntimeError, match=r"omega = 30.*physical bounds between step 0 .*and step 100 .*member 0"
     ):
         oscillatory_moduli(
+            thermal_lattice(2, 1), [30.0], cycles=1, transient=1, steps_per_cycle=100, retry=False
+        )
+    # with the retries: each is tried and named, the last one's bound reported (4 x the steps)
+    with pytest.raises(
+        RuntimeError,
+        match=r"omega = 30.*tried as asked; theta = 1; the step halved; the step quartered\).*"
+        r"between step 0 .*and step 400 ",
+    ):
+        oscillatory_moduli(
             thermal_lattice(2, 1), [30.0], cycles=1, transient=1, steps_per_cycle=100
         )
+
+
+def test_a_failed_frequency_is_retried_with_theta_1_from_the_same_start(monkeypatch):
+    """A Newton failure at theta = 1/2 (forced here) is retried at theta = 1 from the same
+    start and random stream: the moduli equal a run asked for theta = 1 bitwise, the warning
+    and points[] say what was tried; retry=False raises with the frequency named."""
+    from femld.errors import ConvergenceError
+    from femld.integrators.implicit import Implicit
+
+    real = Implicit.step
+
+    def fail_below_theta_1(self, state):
+        if self.theta < 1.0:
+            raise ConvergenceError("Newton did not converge in 30 iterations (forced)")
+        return real(self, state)
+
+    monkeypatch.setattr(Implicit, "step", fail_below_theta_1)
+    kw = dict(cycles=1, transient=1, steps_per_cycle=32, amplitude=0.03)
+    sc = thermal_lattice(2, 7)
+    got = oscillatory_moduli(sc, [10.0], **kw)
+    want = oscillatory_moduli(sc, [10.0], theta=1.0, **kw)
+    assert got.rows() == want.rows()
+    pt = got.info["points"][0]
+    assert pt["integrator"]["theta"] == 1.0 and pt["steps_per_cycle"] == 32
+    assert [r["tried"] for r in pt["retries"]] == ["as asked"]
+    assert pt["retries"][0]["then"] == "theta = 1" and "forced" in pt["retries"][0]["error"]
+    assert any("failed as asked" in w and "theta = 1" in w for w in got.info["warnings"])
+    assert want.info["points"][0]["retries"] == []
+    with pytest.raises(ConvergenceError, match=r"omega = 10, amplitude 0.03: .*forced"):
+        oscillatory_moduli(sc, [10.0], retry=False, **kw)
+
+
+def test_the_figure_keeps_non_positive_points(tmp_path):
+    """A noisy thermal table whose values are all <= 0 is still drawn (symmetric-log axis),
+    not refused by the log scale; the table round-trips through moduli.json."""
+    from femld.networks.rheology import ModuliTable
+
+    t = ModuliTable(info={"ensemble": 2, "complete": True})
+    t.add(1.0, -3.0, -1e-3, 0.5, 0.1, "oscillatory")
+    t.add(10.0, -2.0, 0.0, 0.5, 0.1, "oscillatory")
+    paths = t.write(tmp_path / "o")
+    assert paths["png"].stat().st_size > 0 and not list((tmp_path / "o").glob("*.tmp*"))
+    back = ModuliTable.from_json(paths["json"].read_text())
+    assert back.rows() == t.rows() and back.info == t.info
 
 
 def test_rheology_cli_subtraction_flag(tmp_path, capsys):
@@ -298,12 +356,14 @@ def test_rheology_cli_subtraction_flag(tmp_path, capsys):
 
 
 def test_an_interrupted_rheology_run_keeps_its_finished_frequencies(tmp_path, monkeypatch, capsys):
-    """SIGINT during the third frequency: exit 130, moduli.* hold the two finished ones
-    (``"complete": false``), with the steps per cycle and members each actually used."""
+    """SIGINT during the third frequency of a thermal run: exit 130, moduli.* hold the two
+    finished ones (``"complete": false``), with the steps per cycle and members each actually
+    used; ``--resume`` runs the third, and the table equals an uninterrupted run's bitwise
+    (frequency k draws from seed + k); other options are refused."""
     from femld.integrators.implicit import Implicit
 
     p = tmp_path / "lat.yaml"
-    p.write_text(lattice_scene().to_yaml())
+    p.write_text(thermal_lattice(2, 5).to_yaml())
     real, count = Implicit.step, []
 
     def stop_in_the_third(self, state):
@@ -314,14 +374,24 @@ def test_an_interrupted_rheology_run_keeps_its_finished_frequencies(tmp_path, mo
 
     monkeypatch.setattr(Implicit, "step", stop_in_the_third)
     out = tmp_path / "out"
-    args = ["rheology", str(p), "--omega", "0.1:10:3", "--amplitude", "1e-4", "--cycles", "1"]
+    args = ["rheology", str(p), "--omega", "0.1:10:3", "--amplitude", "0.03", "--cycles", "1"]
     args += ["--transient", "1", "--steps-per-cycle", "16", "--out", str(out), "--quiet"]
     assert femld_cli(args) == 130
     assert "interrupted after 2 of 3 frequencies" in capsys.readouterr().err
     js = json.loads((out / "moduli.json").read_text())
     assert js["complete"] is False and len(js["rows"]) == 2
     assert [q["steps_per_cycle"] for q in js["points"]] == [16, 16]
-    assert all(q["members"] == 1 for q in js["points"])
+    assert all(q["members"] == 2 for q in js["points"])
+    monkeypatch.setattr(Implicit, "step", real)
+    assert femld_cli([*args[:-3], "--amplitude", "0.02", "--out", str(out), "--resume"]) == 2
+    assert "fingerprint differs" in capsys.readouterr().err
+    assert femld_cli([*args, "--resume"]) == 0
+    full = tmp_path / "full"
+    assert femld_cli([*args[:-3], "--out", str(full), "--quiet"]) == 0
+    a, b = (json.loads((d / "moduli.json").read_text()) for d in (out, full))
+    assert a["complete"] is True and len(a["rows"]) == 3
+    assert a["rows"] == b["rows"] and a["points"] == b["points"], (a["rows"], b["rows"])
+    assert (out / "moduli.csv").read_text() == (full / "moduli.csv").read_text()
 
 
 def test_a_frequency_the_scene_dt_resolves_in_few_steps_runs_with_a_finer_step():

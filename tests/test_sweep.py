@@ -36,6 +36,15 @@ def spec(**kw):
     return d
 
 
+def test_a_path_in_the_notation_of_the_messages_is_the_same_path():
+    """``model.filaments[0].material.EI`` (as femld's error messages write a field) varies the
+    same field as ``model.filaments.0.material.EI``."""
+    dotted = load_spec(spec(vary={EI: [50.0]}))
+    brackets = load_spec(spec(vary={"model.filaments[0].material.EI": [50.0]}))
+    assert [p.scene for p in brackets.points] == [p.scene for p in dotted.points]
+    assert brackets.points[0].scene["model"]["filaments"][0]["material"]["EI"] == 50.0
+
+
 def stats(rows):
     """Everything in the rows except the wall time."""
     return [{k: v for k, v in r.items() if k != "wall_s"} for r in rows]
@@ -88,8 +97,9 @@ BAD = [
     ({"vary": {"model.supports.0.displacement": [[0.0, 0.0]]}}, "no field 'displacement'"),
     ({"vary": {EI: []}}, f"vary '{EI}': the list of values is empty"),
     ({"vary": {EI: 5.0}}, "give a list of values"),
-    ({"vary": {EI: [50.0, "stiff"]}}, f"{EI}: Input should be a valid number"),
-    ({"vary": {EI: [-1.0]}}, f"{EI}: Input should be greater than 0"),
+    # the scene's own message names the field as every femld message does: filaments[0]
+    ({"vary": {EI: [50.0, "stiff"]}}, "model.filaments[0].material.EI: Input should be a valid"),
+    ({"vary": {EI: [-1.0]}}, "model.filaments[0].material.EI: Input should be greater than 0"),
     ({"zip": True, "vary": {EI: [1.0, 2.0], "run.seed": [1]}}, f"{EI} has 2, run.seed has 1"),
     ({"replicas": 0}, "replicas"),
     ({"repeats": 3}, "repeats"),

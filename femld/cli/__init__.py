@@ -16,6 +16,7 @@ export, resume, plot, view), :mod:`.sweep` (sweep), :mod:`.network` (shear, netw
 from __future__ import annotations
 
 import argparse
+import re
 
 from .._version import __version__
 from .common import (
@@ -90,16 +91,39 @@ def build_parser() -> argparse.ArgumentParser:
     return p
 
 
+class _HelpFormatter(argparse.HelpFormatter):
+    """Every option's default in its help, ``(default: X)``, where it has one worth showing
+    (not None, not a flag's False) and the help does not already say it."""
+
+    def _get_help_string(self, action) -> str:
+        text = action.help or ""
+        d = action.default
+        if (
+            action.option_strings
+            and not any(d is v for v in (None, False, argparse.SUPPRESS))  # 0 is shown
+            and "default" not in text
+        ):
+            shown = " ".join(map(str, d)) if isinstance(d, (list, tuple)) else d
+            text += f" (default: {shown})"
+        return text
+
+
+#: reST roles of the docstrings the descriptions are cut from: :mod:`x`, :func:`~a.b`
+_ROLE = re.compile(r":(?:mod|func|class|meth|attr|data):`~?([^`]+)`")
+
+
 def _one_style(commands: dict) -> None:
-    """One placeholder per kind of output path (``DIR``, ``FILE``) and plain text in every
-    description (docstrings' reST markup stripped), whichever module added the command."""
+    """One placeholder per kind of output path (``DIR``, ``FILE``), the defaults in the help
+    and plain text in every description (docstrings' reST markup stripped), whichever module
+    added the command."""
     for name, parser in commands.items():
+        parser.formatter_class = _HelpFormatter
         kinds = {attr: kind for attr, _, kind in OUTPUTS.get(name, [])}
         for action in parser._actions:
             if action.dest in kinds and action.option_strings:
                 action.metavar = "DIR" if kinds[action.dest] == "dir" else "FILE"
         if parser.description:
-            parser.description = parser.description.replace("``", "")
+            parser.description = _ROLE.sub(r"\1", parser.description).replace("``", "")
 
 
 def main(argv: list[str] | None = None) -> int:

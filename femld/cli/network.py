@@ -319,12 +319,23 @@ def add_network_commands(sub) -> None:
         help=text,
         description=text + "; writes the scene YAML (--periodic: a Lees-Edwards cell)",
     )
-    n.add_argument("kind", choices=["mikado", "lattice", "paper"])
+    n.add_argument(
+        "kind",
+        choices=["mikado", "lattice", "paper"],
+        help="mikado: random straight filaments; lattice: triangular; paper: the Fig. 5 network",
+    )
     n.add_argument("-o", "--out", required=True, help="scene YAML to write")
     n.add_argument("--seed", type=int, default=3, help="random seed (mikado, paper)")
     n.add_argument("--filaments", type=int, default=20, help="filament count (mikado)")
     n.add_argument("--length", type=float, default=2.5, help="filament length (mikado)")
-    n.add_argument("--box", type=float, nargs=2, default=[3.0, 3.0], metavar=("W", "H"))
+    n.add_argument(
+        "--box",
+        type=float,
+        nargs=2,
+        default=[3.0, 3.0],
+        metavar=("W", "H"),
+        help="box (or periodic cell) width and height (mikado, lattice)",
+    )
     n.add_argument("--polydispersity", type=float, default=0.0, help="relative std of lengths")
     n.add_argument("--no-prune", action="store_true", help="keep dangling ends and clusters")
     n.add_argument(
@@ -344,7 +355,12 @@ def add_network_commands(sub) -> None:
     n.add_argument("--element-size", type=float, default=None, help="largest element length")
     n.add_argument("--EI", type=float, default=100.0, help="bending rigidity (kT L)")
     n.add_argument("--EA", type=float, default=1e6, help="stretching rigidity (kT / L)")
-    n.add_argument("--frame", choices=["fixed", "corotational"], default="corotational")
+    n.add_argument(
+        "--frame",
+        choices=["fixed", "corotational"],
+        default="corotational",
+        help="element frame: fixed (small rotations) or corotational (large rotations)",
+    )
     n.add_argument("--kT", type=float, default=None, help="add a thermal bath (xi = 1)")
     n.add_argument("--gamma", type=float, default=None, help="shear strain of the scene")
     n.add_argument(
@@ -353,7 +369,7 @@ def add_network_commands(sub) -> None:
     n.add_argument("--tstar", type=float, default=8.0, help="thermal run length t* (with a bath)")
     n.add_argument("--steps", type=int, default=400, help="time steps of the thermal run")
     n.add_argument("--ensemble", type=int, default=4, help="ensemble members of the thermal run")
-    n.add_argument("--quiet", action="store_true")
+    n.add_argument("--quiet", action="store_true", help="print nothing but warnings and errors")
     n.set_defaults(fn=cmd_network)
 
     text = "strain sweep of a network scene under simple shear: gamma, tau, sem, Afn"
@@ -362,7 +378,7 @@ def add_network_commands(sub) -> None:
         help=text,
         description=text + "; writes DIR/shear.csv and DIR/shear.json",
     )
-    s.add_argument("scene")
+    s.add_argument("scene", help="network scene YAML with model.shear (femld network)")
     s.add_argument(
         "--strains", required=True, help="list a,b,c or log range lo:hi:n (e.g. 1e-4:0.5:15)"
     )
@@ -374,5 +390,5 @@ def add_network_commands(sub) -> None:
         action="store_true",
         help="continue the interrupted sweep in DIR (its finished levels are kept as written)",
     )
-    s.add_argument("--quiet", action="store_true")
+    s.add_argument("--quiet", action="store_true", help="print nothing but warnings and errors")
     s.set_defaults(fn=cmd_shear)

@@ -282,33 +282,39 @@ def add_recording_commands(sub) -> None:
     """Add ``replay``, ``export``, ``resume``, ``plot`` and ``view`` to the subparsers ``sub``."""
     text = "rebuild the summary from a .rrd recording; --resimulate checks it bitwise"
     p = sub.add_parser("replay", help=text, description=text)
-    p.add_argument("recording")
+    p.add_argument("recording", help=".rrd recording written by femld run --rerun")
     p.add_argument("--out", default=None, help="write DIR/summary.json (over the recorded frames)")
     p.add_argument(
         "--resimulate",
         action="store_true",
         help="re-run the stored scene and seed; exit 1 at the first state that differs",
     )
-    p.add_argument("--quiet", action="store_true")
+    p.add_argument("--quiet", action="store_true", help="print nothing but warnings and errors")
     p.set_defaults(fn=cmd_replay)
 
     text = "write a recording as ParaView .vtu frames and a .pvd"
     e = sub.add_parser("export", help=text, description=text)
-    e.add_argument("recording")
+    e.add_argument("recording", help=".rrd recording written by femld run --rerun")
     e.add_argument("--vtu", required=True, metavar="DIR", help="output directory")
-    e.add_argument("--member", type=int, default=0, help="ensemble member (0)")
-    e.add_argument("--quiet", action="store_true")
+    e.add_argument("--member", type=int, default=0, help="ensemble member")
+    e.add_argument("--quiet", action="store_true", help="print nothing but warnings and errors")
     e.set_defaults(fn=cmd_export)
 
     text = "continue a run from its checkpoint (bitwise identical)"
     r = sub.add_parser("resume", help=text, description=text)
-    r.add_argument("checkpoint")
+    r.add_argument("checkpoint", help=".npz checkpoint written by femld run --checkpoint")
     r.add_argument("--out", default=None, help="output directory (default: the run's --out)")
-    r.add_argument("--quiet", action="store_true")
+    r.add_argument("--quiet", action="store_true", help="print nothing but warnings and errors")
     g = r.add_mutually_exclusive_group()
     g.add_argument("--rerun", default=None, metavar="PATH", help="record to PATH")
     g.add_argument("--no-rerun", action="store_true", help="do not continue the recording")
-    r.add_argument("--rerun-every", type=int, default=None, metavar="N")
+    r.add_argument(
+        "--rerun-every",
+        type=int,
+        default=None,
+        metavar="N",
+        help="record every N steps (default: the interval the run recorded at)",
+    )
     r.add_argument(
         "--no-partial",
         action="store_true",
@@ -323,19 +329,19 @@ def add_recording_commands(sub) -> None:
     pl = sub.add_parser(
         "plot", help="PNG of the observables vs time and a few shapes", description=text
     )
-    pl.add_argument("recording")
+    pl.add_argument("recording", help=".rrd recording written by femld run --rerun")
     pl.add_argument(
         "--out",
         required=True,
         metavar="PATH",
         help="image file (.png, .pdf, .svg), or a directory: DIR/<recording name>.png",
     )
-    pl.add_argument("--shapes", type=int, default=5, help="number of shape snapshots (5)")
-    pl.add_argument("--member", type=int, default=0, help="ensemble member of the shapes (0)")
-    pl.add_argument("--quiet", action="store_true")
+    pl.add_argument("--shapes", type=int, default=5, help="number of shape snapshots")
+    pl.add_argument("--member", type=int, default=0, help="ensemble member of the shapes")
+    pl.add_argument("--quiet", action="store_true", help="print nothing but warnings and errors")
     pl.set_defaults(fn=cmd_plot)
 
     text = "open a recording in the rerun viewer (needs a display)"
     v = sub.add_parser("view", help=text, description=text)
-    v.add_argument("recording")
+    v.add_argument("recording", help=".rrd recording written by femld run --rerun")
     v.set_defaults(fn=cmd_view)

@@ -10,14 +10,21 @@ noise, and projects the half difference: the thermal stress cancels, the error b
 10-20x on thermal networks.  ``--burn-in T`` first relaxes the start for a time ``T``.
 ``--method green-kubo`` (periodic, thermal scenes) takes the moduli from the equilibrium stress
 autocorrelation instead, ``--method both`` does both.  At zero temperature the drag gives G''.
+The drive runs ``implicit`` (theta = 1 with a bath, 1/2 without) unless the scene or
+``--integrator``/``--theta`` say otherwise; a frequency whose run fails is retried with theta = 1
+and a finer step, with a warning.  Each frequency is written as it finishes; after an interrupt,
+``--resume`` runs the rest into the same DIR.
 See :mod:`femld.networks.rheology` for the estimators and their errors.
 """
 
 from __future__ import annotations
 
+import hashlib
+import json
 import sys
 from pathlib import Path
 
+from .. import registry
 from ..errors import SceneError
 from ..scene import Scene
 
@@ -50,13 +57,18 @@ def cmd_rheology(args) -> int:
                 "--method green-kubo needs a periodic (model.periodic) thermal (model.bath) "
                 "scene; use --method oscillatory for this one"
             )
+    if args.theta is not None and not (0.5 <= args.theta <= 1.0):
+        raise SceneError(f"--theta {args.theta}: give 0.5 <= theta <= 1 (1/2: second order)")
+    fingerprint = _fingerprint(scene, omegas, args)
+    done = _partial_table(Path(args.out), fingerprint) if args.resume else None
     table = None
     kept: list[int] = []
-    title = f"{path.name}: G', G'' (error bars: 1 SE)"
+    title = f"{path.name}: G', G''"
 
     def keep(partial) -> None:
         """Write the frequencies finished so far (info complete: false)."""
         partial.info["scene"] = str(path)
+        partial.info["fingerprint"] = fingerprint
         partial.write(args.out, title=title + " (partial)")
         kept.append(len(partial.rows()))
 
@@ -72,18 +84,30 @@ def cmd_rheology(args) -> int:
                 progress=progress,
                 subtraction=args.subtraction,
                 burn_in=args.burn_in,
+                integrator=args.integrator,
+                theta=args.theta,
+                retry=not args.no_retry,
+                done=done,
                 on_point=keep,
             )
         except KeyboardInterrupt:
             n = kept[-1] if kept else 0
             print(
                 f"femld: interrupted after {n} of {len(omegas)} frequencies; they are kept in "
-                f'{Path(args.out) / "moduli.json"} ("complete": false)',
+                f'{Path(args.out) / "moduli.json"} ("complete": false); the same command with '
+                "--resume runs the others",
                 file=sys.stderr,
             )
             raise
     if args.method in ("green-kubo", "both"):
-        gk = green_kubo_moduli(scene, omegas, every=args.every, progress=progress)
+        gk = green_kubo_moduli(
+            scene,
+            omegas,
+            every=args.every,
+            progress=progress,
+            integrator=args.integrator,
+            theta=args.theta,
+        )
         table = gk if table is None else table.extend(gk)
     if model.periodic is not None and model.bath is None:
         import numpy as np
@@ -96,6 +120,7 @@ def cmd_rheology(args) -> int:
             "G_loss": ex.imag.tolist(),
         }
     table.info["scene"] = str(path)
+    table.info["fingerprint"] = fingerprint
     table.info["complete"] = True
     paths = table.write(args.out, title=title)
     for w in table.info.get("warnings", []):
@@ -111,6 +136,45 @@ def cmd_rheology(args) -> int:
     return 0
 
 
+#: the options that change the numbers of a frequency: a resumed run must repeat them
+_RESULT_OPTIONS = (
+    "amplitude", "method", "cycles", "transient", "steps_per_cycle", "every", "subtraction",
+    "burn_in", "integrator", "theta", "no_retry",
+)  # fmt: skip
+
+
+def _fingerprint(scene: Scene, omegas, args) -> str:
+    """A hash of the scene, the frequencies and the options that change the numbers."""
+    opts = {k: getattr(args, k) for k in _RESULT_OPTIONS}
+    text = json.dumps([scene.to_json(), [float(w) for w in omegas], opts], sort_keys=True)
+    return hashlib.sha256(text.encode()).hexdigest()[:16]
+
+
+def _partial_table(out: Path, fingerprint: str):
+    """The interrupted run's table in ``out`` to resume (None where there is none to resume:
+    no table, or a complete one, which is then run again)."""
+    from ..networks.rheology import ModuliTable
+
+    path = out / "moduli.json"
+    if not path.is_file():
+        return None
+    try:
+        table = ModuliTable.from_json(path.read_text())
+    except (ValueError, KeyError, TypeError) as e:
+        raise SceneError(
+            f"--resume: {path} is not a moduli table ({e}); give another --out or remove it"
+        ) from None
+    if table.info.get("complete", True):
+        return None
+    if table.info.get("fingerprint") != fingerprint:
+        raise SceneError(
+            f"--resume: {path} is the partial run of another scene or other options (its "
+            "fingerprint differs); resume with the scene and options it ran, or give another "
+            "--out"
+        )
+    return table
+
+
 def add_rheology_command(sub) -> None:
     p = sub.add_parser(
         "rheology",
@@ -121,7 +185,7 @@ def add_rheology_command(sub) -> None:
     p.add_argument(
         "--omega",
         default="1e2:1e6:9",
-        help="angular frequencies: lo:hi:n (log-spaced) or a comma list (default 1e2:1e6:9)",
+        help="angular frequencies: lo:hi:n (log-spaced) or a comma list",
     )
     p.add_argument("--amplitude", type=float, default=1e-3, help="strain amplitude gamma_0")
     p.add_argument("--out", required=True, help="output directory (moduli.csv/json/png)")
@@ -129,13 +193,11 @@ def add_rheology_command(sub) -> None:
         "--method",
         choices=("oscillatory", "green-kubo", "both"),
         default="oscillatory",
-        help="oscillatory shear (default), Green-Kubo from equilibrium fluctuations, or both",
+        help="oscillatory shear, Green-Kubo from equilibrium fluctuations, or both",
     )
     p.add_argument("--cycles", type=int, default=4, help="measured cycles per frequency")
     p.add_argument("--transient", type=int, default=2, help="cycles discarded first")
-    p.add_argument(
-        "--steps-per-cycle", type=int, default=200, help="time steps per period (default 200)"
-    )
+    p.add_argument("--steps-per-cycle", type=int, default=200, help="time steps per period")
     p.add_argument(
         "--every", type=int, default=1, help="Green-Kubo: sample the stress every N steps"
     )
@@ -150,6 +212,32 @@ def add_rheology_command(sub) -> None:
         type=float,
         default=0.0,
         help="oscillatory: time of implicit theta = 1 dynamics (200 steps) before the drive",
+    )
+    p.add_argument(
+        "--integrator",
+        choices=sorted(registry.integrators.names()),
+        default=None,
+        help="integrator of the runs (default: the scene's where it can follow a driven strain, "
+        "else implicit); oscillatory shear needs one that can (implicit)",
+    )
+    p.add_argument(
+        "--theta",
+        type=float,
+        default=None,
+        help="implicit theta, 1/2 (second order) to 1 (L-stable) (default: 1 with a bath, "
+        "1/2 without, or the scene's)",
+    )
+    p.add_argument(
+        "--no-retry",
+        action="store_true",
+        help="oscillatory: stop at a frequency whose run fails instead of retrying it with "
+        "per-member tangents, theta = 1 and a finer step",
+    )
+    p.add_argument(
+        "--resume",
+        action="store_true",
+        help="continue the interrupted run in --out: its finished frequencies are kept as "
+        "written (same scene and options needed)",
     )
     p.add_argument("--quiet", action="store_true", help="print nothing but warnings")
     p.set_defaults(fn=cmd_rheology, command="rheology")

@@ -160,7 +160,7 @@ def add_scene_commands(sub) -> None:
     """Add ``run``, ``solve`` and ``validate`` to the subparsers ``sub``."""
     text = "run a scene with thermal noise and write DIR/summary.json"
     r = sub.add_parser("run", help=text, description=text)
-    r.add_argument("scene")
+    r.add_argument("scene", help="scene YAML file")
     r.add_argument("--out", required=True, metavar="DIR", help="output directory")
     r.add_argument("--quiet", action="store_true", help="no progress bar, no printout")
     r.add_argument("--dt", default=None, help="time step, or 'auto' for the recommended one")
@@ -168,7 +168,7 @@ def add_scene_commands(sub) -> None:
         "--accuracy",
         type=float,
         default=0.01,
-        help="target relative accuracy of --dt auto, 0 < accuracy < 0.5 (0.01)",
+        help="target relative accuracy of --dt auto, 0 < accuracy < 0.5",
     )
     r.add_argument(
         "--no-partial",
@@ -182,7 +182,7 @@ def add_scene_commands(sub) -> None:
         "DIR/displacement.vtu"
     )
     s = sub.add_parser("solve", help="static equilibrium at zero temperature", description=text)
-    s.add_argument("scene")
+    s.add_argument("scene", help="scene YAML file (the bath, if any, is ignored)")
     s.add_argument("--out", required=True, metavar="DIR", help="output directory")
     s.add_argument("--quiet", action="store_true", help="no printout")
     s.add_argument(
@@ -190,10 +190,10 @@ def add_scene_commands(sub) -> None:
         choices=("stable", "as-is"),
         default="stable",
         help="on an unstable equilibrium (e.g. the straight state past buckling) go on to the "
-        "stable minimum (stable, default) or keep it with a warning (as-is)",
+        "stable minimum (stable) or keep it with a warning (as-is)",
     )
     s.set_defaults(fn=cmd_solve)
     text = "check a scene and print what it would simulate"
     v = sub.add_parser("validate", help=text, description=text)
-    v.add_argument("scene")
+    v.add_argument("scene", help="scene YAML file")
     v.set_defaults(fn=cmd_validate)

@@ -117,6 +117,15 @@ class ModuliTable:
             self.info["warnings"] = warns
         return self
 
+    @classmethod
+    def from_json(cls, text: str) -> ModuliTable:
+        """The table of a ``moduli.json`` (as :meth:`write` wrote it)."""
+        d = json.loads(text)
+        table = cls(info={k: v for k, v in d.items() if k not in ("columns", "rows")})
+        for r in d["rows"]:
+            table.add(*(r[c] for c in COLUMNS))
+        return table
+
     def rows(self, method: str | None = None) -> list[dict]:
         out = [
             dict(zip(COLUMNS, r, strict=True))
@@ -129,26 +138,36 @@ class ModuliTable:
         out = Path(out)
         out.mkdir(parents=True, exist_ok=True)
         paths = {"csv": out / "moduli.csv", "json": out / "moduli.json", "png": out / "moduli.png"}
-        with open(paths["csv"], "w", newline="") as fh:
+        # each through a temporary file renamed over it: an interrupt never leaves half a table
+        tmp = {k: v.with_name(f"{v.stem}.tmp{v.suffix}") for k, v in paths.items()}
+        with open(tmp["csv"], "w", newline="") as fh:
             w = csv.writer(fh)
             w.writerow(COLUMNS)
             for r in self.rows():
                 w.writerow([f"{r[k]:.10g}" if k != "method" else r[k] for k in COLUMNS])
-        paths["json"].write_text(
+        tmp["json"].write_text(
             json.dumps({"columns": list(COLUMNS), "rows": self.rows(), **self.info}, indent=2)
             + "\n"
         )
-        self.plot(paths["png"], title)
+        self.plot(tmp["png"], title)
+        for k in ("csv", "png", "json"):  # the json last: it is what --resume reads
+            tmp[k].replace(paths[k])
         return paths
 
     def plot(self, path: str | Path, title: str = "") -> Path:
+        """Log-log G', G'' against omega, with the error bars the table has and what they are
+        in the title; the exact zero-temperature spectrum (where ``info`` has it) on top of the
+        points.  A symmetric-log axis where any value is <= 0 (a noisy thermal point), so that
+        no point is dropped."""
         import matplotlib
 
         matplotlib.use("Agg")
         import matplotlib.pyplot as plt
 
         fig, ax = plt.subplots(figsize=(6.4, 4.6))
+        exact = self.info.get("exact_zero_temperature")
         styles = {"oscillatory": ("o", "-"), "green-kubo": ("s", "--")}
+        values = np.array(self.G_storage + self.G_loss, float)
         for meth in dict.fromkeys(self.method):
             rows = self.rows(meth)
             w = np.array([r["omega"] for r in rows])
@@ -159,36 +178,50 @@ class ModuliTable:
             ):
                 y = np.array([r[key] for r in rows])
                 e = np.array([r[sem] for r in rows])
-                pos = y > 0
                 ax.errorbar(
-                    w[pos],
-                    y[pos],
-                    yerr=e[pos],
+                    w,
+                    y,
+                    yerr=e if np.any(e > 0) else None,
                     marker=mk,
-                    ls=ls,
+                    ls="none" if exact else ls,  # the exact curve is the line to read
                     color=col,
                     capsize=3,
                     mfc="white" if meth == "green-kubo" else col,
                     label=f"{name} ({meth})",
                 )
-        exact = self.info.get("exact_zero_temperature")
         if exact:
-            ax.plot(
-                exact["omega"], exact["G_storage"], color="0.5", lw=0.8, label="G' exact (T = 0)"
-            )
-            ax.plot(
-                exact["omega"],
-                exact["G_loss"],
-                color="0.5",
-                lw=0.8,
-                ls=":",
-                label="G'' exact (T = 0)",
-            )
+            for key, ls, name in (("G_storage", "-", "G'"), ("G_loss", "--", "G''")):
+                ax.plot(
+                    exact["omega"],
+                    exact[key],
+                    color="k",
+                    lw=0.9,
+                    ls=ls,
+                    zorder=4,
+                    label=f"{name} exact (T = 0, linear spectrum)",
+                )
+                values = np.append(values, exact[key])
         ax.set_xscale("log")
-        ax.set_yscale("log")
+        notes = []
+        if len(values) and np.all(values > 0):
+            ax.set_yscale("log")
+        elif len(values):
+            big = float(np.abs(values).max()) or 1.0
+            small = np.abs(values[values != 0])
+            lin = max(float(small.min()) if len(small) else big, 1e-3 * big)
+            ax.set_yscale("symlog", linthresh=lin)
+            notes.append(f"symmetric-log axis (linear within +/-{lin:.2g}): some values <= 0")
+        sems = np.array(self.G_storage_sem + self.G_loss_sem, float)
+        B = self.info.get("ensemble", self.info.get("green_kubo", {}).get("ensemble"))
+        if not np.any(sems > 0):
+            notes.append("no error bars: SE = 0 (zero temperature, deterministic)")
+        elif B == 1:
+            notes.append("error bars: 1 SE over the measured cycles (one member)")
+        else:
+            notes.append(f"error bars: 1 SE over {B} independent members")
         ax.set_xlabel(r"$\omega$ [rad / time unit]")
         ax.set_ylabel(f"G', G'' [{self.info.get('stress_unit', 'stress')}]")
-        ax.set_title(title or "viscoelastic moduli (error bars: 1 standard error)", fontsize=9)
+        ax.set_title("\n".join([title or "viscoelastic moduli", "; ".join(notes)]), fontsize=8)
         ax.legend(fontsize=7)
         fig.tight_layout()
         fig.savefig(path, dpi=130)
@@ -282,6 +315,88 @@ def _check_model(model: Model) -> None:
         )
 
 
+#: the integrator a driven run uses where the scene names none that can follow a driven strain:
+#: ``implicit`` at theta = 1 with a bath (theta = 1/2 failed its Newton iteration or left its
+#: bounds within tens of steps on the thermal 120 nm Mikado cell at omega = 1e2 and 1e4, at
+#: 200 and 800 steps per cycle; theta = 1 ran there, with a steady-response error O(omega dt) =
+#: O(2 pi / N)), theta = 1/2 without one (second order, no noise to excite the stiff modes)
+DRIVEN_THETA = {"thermal": 1.0, "athermal": 0.5}
+
+
+def _drive_spec(
+    scene: Scene,
+    omegas: np.ndarray,
+    steps_per_cycle: int,
+    warns: list[str],
+    *,
+    integrator: str | None = None,
+    theta: float | None = None,
+    strict: bool = False,
+) -> IntegratorSpec:
+    """The integrator of a driven run: ``integrator`` (a name, refused where it cannot follow a
+    driven strain) or the scene's where it can, otherwise ``implicit`` at
+    :data:`DRIVEN_THETA` (with a warning; ``strict`` refuses instead); ``theta`` overrides the
+    scheme's theta.  The step is the scene's, or ``2 pi / (max(omega) steps_per_cycle)``."""
+    spec = scene.integrator
+    dt = spec.dt if spec is not None else 2 * math.pi / (float(omegas.max()) * steps_per_cycle)
+    default_theta = DRIVEN_THETA["thermal" if scene.model.bath is not None else "athermal"]
+    if integrator is not None:
+        if not registry.integrators.get(integrator).driven_strain:
+            raise ModelError(
+                f"--integrator {integrator}: oscillatory shear needs an integrator that can "
+                "follow a time-dependent strain (implicit); metropolis samples equilibrium only "
+                "(a driven run has no stationary distribution for its test)"
+            )
+        name = integrator
+        opts = spec.options if spec is not None and spec.type == integrator else {}
+        if name == "implicit" and "theta" not in opts:
+            opts = {**opts, "theta": default_theta}
+    elif spec is not None and registry.integrators.get(spec.type).driven_strain:
+        name, opts = spec.type, spec.options
+    else:
+        if spec is not None:
+            if strict:
+                raise ModelError(
+                    "oscillatory shear runs an integrator that can follow a time-dependent "
+                    f"strain, e.g. implicit (the scene has {spec.type!r}); give --integrator "
+                    "implicit"
+                )
+            warns.append(
+                f"oscillatory shear runs implicit theta = {_frac(default_theta)} at the scene's "
+                f"dt = {spec.dt:g}: the scene's {spec.type!r} is for equilibrium sampling (a "
+                "driven run has no stationary distribution for a Metropolis test, an explicit "
+                "step would need dt below the stiff modes)"
+            )
+        name, opts = "implicit", {"theta": default_theta}
+    if theta is not None:
+        opts = {**opts, "theta": float(theta)}
+    return IntegratorSpec(type=name, dt=dt, **opts)
+
+
+def _frac(theta: float) -> str:
+    return {0.5: "1/2", 1.0: "1"}.get(float(theta), f"{theta:g}")
+
+
+def _retries(spec: IntegratorSpec) -> list[tuple[dict, int, str]]:
+    """What a frequency whose run failed is retried with, in order: ``(options, refinement of
+    the step, what changed)``.  Per-member tangents (a shared tangent is a linearisation about
+    the ensemble mean), then theta = 1 (L-stable: the stiff modes are damped, where theta =
+    1/2 only keeps them bounded), then the step halved and quartered (Newton starts closer to
+    the solution).  The first entry is the run as asked."""
+    opts = spec.options
+    out = [({}, 1, "")]
+    if spec.type != "implicit":
+        return out + [({}, 2, "the step halved"), ({}, 4, "the step quartered")]
+    cur: dict = {}
+    if opts.get("tangent", "per-member") != "per-member":
+        cur = {"tangent": "per-member"}
+        out.append((dict(cur), 1, "per-member tangents"))
+    if float(opts.get("theta", 0.5)) < 1.0:
+        cur = {**cur, "theta": 1.0}
+        out.append((dict(cur), 1, "theta = 1"))
+    return out + [(dict(cur), 2, "the step halved"), (dict(cur), 4, "the step quartered")]
+
+
 def oscillatory_moduli(
     scene: Scene,
     omegas: Sequence[float],
@@ -291,11 +406,15 @@ def oscillatory_moduli(
     transient: int = 2,
     steps_per_cycle: int = 200,
     progress: Callable[[str], None] | None = None,
-    strict_integrator: bool = True,
+    strict_integrator: bool = False,
+    integrator: str | None = None,
+    theta: float | None = None,
+    retry: bool = True,
     subtraction: bool = False,
     burn_in: float = 0.0,
     burn_in_steps: int = 200,
     start: np.ndarray | None = None,
+    done: ModuliTable | None = None,
     on_point: Callable[[ModuliTable], None] | None = None,
     reporters: Callable[[int, float, int], Sequence[Reporter]] | None = None,
 ) -> ModuliTable:
@@ -309,8 +428,11 @@ def oscillatory_moduli(
 
     ``on_point`` is called with the table so far (``info["complete"]`` False) after every
     frequency: the command line writes it, so an interrupt keeps the finished frequencies.
-    ``info["points"]`` records, per frequency, the steps per cycle, the step and the members
-    actually used.
+    ``done`` is such a partial table: its frequencies are kept as they are and the others run
+    (frequency ``k`` draws from seed ``run.seed + k`` and starts from the same start states, so
+    a resumed table equals the uninterrupted one bitwise).  ``info["points"]`` records, per
+    frequency, the steps per cycle, the step, the integrator options and the members actually
+    used, and the retries.
 
     ``subtraction=True`` runs every member twice from the same state with the same noise,
     driven by ``+gamma_0`` and ``-gamma_0``, and projects ``(s_+ - s_-) / 2`` (the subtraction
@@ -324,40 +446,35 @@ def oscillatory_moduli(
     off equilibrium relax within the ``transient`` cycles.  ``start`` (B, n_red) replaces the
     scene's start draw (states prepared elsewhere, e.g. a previous run's final states).
 
-    The run uses the scene's integrator where it can follow a driven strain
-    (:attr:`~femld.integrators.base.Integrator.driven_strain`: ``implicit``), or, where the
-    scene gives another one (``metropolis`` samples equilibrium only; a driven protocol has no
-    stationary distribution for its test), ``implicit`` theta = 1/2 at the scene's ``dt``
-    with a warning (``strict_integrator=False`` refuses instead); without an integrator
-    section, theta = 1/2 at ``dt = 2 pi / (max(omega) steps_per_cycle)``.  That ``dt`` is
-    the finest step used: each frequency runs
-    ``N = min(steps_per_cycle, floor(2 pi / (omega dt)))`` steps per cycle of ``dt_omega = 2 pi
-    / (omega N)`` (implicit steps are stable at any size; the steady response error is set by
-    ``omega dt_omega = 2 pi / N``).  ``omega > pi / dt`` (beyond the Nyquist limit of ``dt``)
-    is refused; fewer than 16 steps per cycle is warned about.  ``scene.run`` gives the
-    ensemble size and seed (default 1 member, seed 0).
+    The run uses ``integrator`` (by name), or the scene's integrator where it can follow a
+    driven strain (:attr:`~femld.integrators.base.Integrator.driven_strain`: ``implicit``),
+    or, where the scene gives another one (``metropolis`` samples equilibrium only; a driven
+    protocol has no stationary distribution for its test), ``implicit`` at
+    :data:`DRIVEN_THETA` (theta = 1 with a bath, 1/2 without) at the scene's ``dt`` with a
+    warning (``strict_integrator=True`` refuses instead); without an integrator section, the
+    same at ``dt = 2 pi / (max(omega) steps_per_cycle)``.  ``theta`` overrides the theta.
+    That ``dt`` is the finest step used: each frequency runs ``N = min(steps_per_cycle,
+    floor(2 pi / (omega dt)))`` steps per cycle of ``dt_omega = 2 pi / (omega N)`` (implicit
+    steps are stable at any size; the steady response error is set by ``omega dt_omega = 2 pi
+    / N``).  ``omega > pi / dt`` (beyond the Nyquist limit of ``dt``) is refused; a frequency
+    the scene's ``dt`` resolves in fewer than :data:`MIN_STEPS_PER_CYCLE` steps runs with that
+    many at a finer step, with a warning.  A frequency whose run fails (Newton not converged,
+    non-finite, out of bounds) is retried as :func:`_retries` lists, from the same start and
+    random stream, with a warning and the retries in its ``points`` entry (``retry=False``
+    raises at the first failure).  ``scene.run`` gives the ensemble size and seed (default 1
+    member, seed 0).
     """
-    warns = []
+    warns = list(done.info.get("warnings", [])) if done is not None else []
     omegas = np.asarray(omegas, float)
-    spec = scene.integrator
-    if spec is None:
-        # no step given: theta = 1/2 at steps_per_cycle steps per period of the fastest omega
-        spec = IntegratorSpec(
-            type="implicit", dt=2 * math.pi / (float(omegas.max()) * steps_per_cycle), theta=0.5
-        )
-    elif not registry.integrators.get(spec.type).driven_strain:
-        if not strict_integrator:
-            raise ModelError(
-                f"oscillatory shear runs an integrator that can follow a time-dependent strain, "
-                f"e.g. implicit (the scene has {spec.type!r})"
-            )
-        warns.append(
-            f"oscillatory shear runs implicit theta = 1/2 at the scene's dt = {spec.dt:g}: the "
-            f"scene's {spec.type!r} is for equilibrium sampling (a driven run has no stationary "
-            "distribution for a Metropolis test, an explicit step would need dt below the "
-            "stiff modes)"
-        )
-        spec = IntegratorSpec(type="implicit", dt=spec.dt, theta=0.5)
+    spec = _drive_spec(
+        scene,
+        omegas,
+        steps_per_cycle,
+        warns,
+        integrator=integrator,
+        theta=theta,
+        strict=strict_integrator,
+    )
     if not (amplitude > 0 and math.isfinite(amplitude)):
         raise ModelError(f"--amplitude {amplitude}: give a positive strain amplitude, e.g. 1e-3")
     if cycles < 1 or transient < 0 or steps_per_cycle < 8:
@@ -374,9 +491,13 @@ def oscillatory_moduli(
     run = scene.run
     B = 1 if run is None else int(run.ensemble)
     seed = 0 if run is None else int(run.seed)
+    model = scene.compile()  # immutable: the strain of each step lives in the run's state
+    _check_model(model)
+    build_integrator(model, spec)  # its options are checked before any work
+    stress, V, unit = stress_observable(model)
+    kept = _done_points(done, omegas)
     table = ModuliTable()
     points: list[dict] = []
-    unit = None
 
     def info(complete: bool) -> dict:
         return {
@@ -386,18 +507,15 @@ def oscillatory_moduli(
             "steps_per_cycle": steps_per_cycle,
             "min_steps_per_cycle": MIN_STEPS_PER_CYCLE,
             "ensemble": B,
+            "integrator": {"type": spec.type, **spec.options},
             "subtraction": bool(subtraction),
             "burn_in": burn_in,
             "stress_unit": unit,
-            "warnings": list(warns),
+            "warnings": list(dict.fromkeys(warns)),
             "points": list(points),
             "complete": complete,
         }
 
-    model = scene.compile()  # immutable: the strain of each step lives in the run's state
-    _check_model(model)
-    stress, V, unit = stress_observable(model)
-    g_start = model.imposed_strain
     q_start = None
     if start is not None:
         q_start = np.array(start, float)
@@ -406,9 +524,18 @@ def oscillatory_moduli(
                 f"start has shape {q_start.shape}; give (run.ensemble, n_red) = ({B}, "
                 f"{model.n_red}) states"
             )
-    elif run is not None and model.bath is not None:
+    elif run is not None and model.bath is not None and len(kept) < len(omegas):
         q_start = initial_states(model, run.model_copy(update={"ensemble": B}))
+    drive = _Drive(
+        scene, model, stress, amplitude, cycles, transient, subtraction, B, seed, reporters,
+        "given state" if start is not None else None,
+    )  # fmt: skip
     for k, w in enumerate(omegas):
+        if k in kept:  # finished before the interrupt: kept as written
+            row, point = kept[k]
+            table.add(*(row[c] for c in COLUMNS))
+            points.append(point)
+            continue
         # steps_per_cycle steps per period, but no step finer than the scene's dt unless that
         # leaves fewer than MIN_STEPS_PER_CYCLE: such a point is run with the finer step (an
         # implicit step is stable at any size; a cycle of 3 steps gave G' = -7360 +/- 34800)
@@ -419,66 +546,158 @@ def oscillatory_moduli(
                 f"with {MIN_STEPS_PER_CYCLE} (dt = {2 * math.pi / (w * MIN_STEPS_PER_CYCLE):.3g})"
             )
             N = MIN_STEPS_PER_CYCLE
-        dt = 2 * math.pi / (w * N)
         st = State.initial(model, B, seed + k, q0=q_start)
         if burn_in > 0:
             st = _burn_in(scene, model, spec, st, burn_in, burn_in_steps, w)
-        n_total = (transient + cycles) * N
-        run_w = RunSpec(
-            t_end=n_total * dt,
-            burn_in=transient * N * dt,
-            ensemble=B,
-            seed=seed + k,
-            sample_every=1,
-        )
-        # the subtraction technique: the same state and random stream driven with -gamma_0
-        drives = [(amplitude, st.q, st.rng)]
-        if subtraction:
-            drives.append((-amplitude, st.q.copy(), copy.deepcopy(st.rng)))
-        s = 0.0
-        for sign, (amp, q0, rng) in enumerate(drives):
-            sim = build_simulation(
-                scene,
-                model,
-                reporters(k, w, sign) if reporters is not None else (),
-                integrator=build_integrator(model, spec.model_copy(update={"dt": dt})),
-                run=run_w,
-                observe=[],
-                start=q0,
-                start_label="given state" if start is not None else default_start(model, run_w),
-                rng=rng,
-                extra_observables=[stress],
-                protocol=OscillatoryStrain(g_start, amp, w),
-                bounds_every=N,  # once per cycle: the energy bound costs an energy per check
+        s, tt, used, Nk, retries = drive.with_retries(k, w, spec, N, st, retry)
+        if retries:
+            warns.append(
+                f"omega = {w:.4g}: the run failed as asked ({retries[0]['error'][:160]}...); "
+                f"it ran with {', '.join(r['then'] for r in retries)} ({Nk} steps per cycle, "
+                f"integrator {used}); see points[] in moduli.json"
             )
-            res = _driven_run(sim, f"oscillatory shear at omega = {w:.4g}, amplitude {amp:g}")
-            part = res.samples[STRESS_KEY][transient * N + 1 :]
-            s = part if sign == 0 else 0.5 * (s - part)
-            tt = res.times[transient * N + 1 :]
-        # per member and cycle, then the spread of the members
-        sn, cs = np.sin(w * tt), np.cos(w * tt)
-        per = s.reshape(cycles, N, B)
-        Gp_c = 2.0 / (amplitude * N) * np.einsum("cnb,cn->cb", per, sn.reshape(cycles, N))
-        Gpp_c = 2.0 / (amplitude * N) * np.einsum("cnb,cn->cb", per, cs.reshape(cycles, N))
-        Gp_m, Gpp_m = Gp_c.mean(0), Gpp_c.mean(0)
-        thermal = model.bath is not None
-        if thermal and B >= 2:
-            se = (Gp_m.std(ddof=1) / math.sqrt(B), Gpp_m.std(ddof=1) / math.sqrt(B))
-        elif thermal and cycles >= 2:
-            se = (Gp_c.std(ddof=1) / math.sqrt(cycles), Gpp_c.std(ddof=1) / math.sqrt(cycles))
+        Gp_m, Gpp_m, se = _project(s, tt, w, amplitude, cycles, Nk, B, model.bath is not None)
+        if se[2]:
             warns.append(f"omega = {w:.4g}: one member; the error bar is from {cycles} cycles")
-        else:
-            se = (0.0, 0.0)
-        table.add(w, Gp_m.mean(), Gpp_m.mean(), se[0], se[1], "oscillatory")
-        points.append({"omega": float(w), "steps_per_cycle": N, "dt": dt, "members": B})
+        table.add(w, Gp_m, Gpp_m, se[0], se[1], "oscillatory")
+        points.append(
+            {
+                "omega": float(w),
+                "steps_per_cycle": Nk,
+                "dt": 2 * math.pi / (w * Nk),
+                "members": B,
+                "integrator": used,
+                "retries": retries,
+            }
+        )
         if on_point is not None:
             on_point(_with_info(table, info(False)))
         if progress:
             progress(
-                f"omega = {w:.4g}: G' = {Gp_m.mean():.5g}, G'' = {Gpp_m.mean():.5g} "
-                f"({N} steps/cycle, {transient}+{cycles} cycles, {B} member(s))"
+                f"omega = {w:.4g}: G' = {Gp_m:.5g}, G'' = {Gpp_m:.5g} "
+                f"({Nk} steps/cycle, {transient}+{cycles} cycles, {B} member(s))"
             )
     return _with_info(table, info(True))
+
+
+def _done_points(done: ModuliTable | None, omegas: np.ndarray) -> dict[int, tuple[dict, dict]]:
+    """Frequency index -> (row, point) of a partial table's finished oscillatory frequencies;
+    refuses a table whose frequencies are not the leading ones of ``omegas``."""
+    if done is None:
+        return {}
+    rows = done.rows("oscillatory")
+    pts = done.info.get("points", [])
+    if len(pts) != len(rows) or len(rows) > len(omegas):
+        raise ModelError(
+            f"--resume: the partial table has {len(rows)} rows and {len(pts)} points for "
+            f"{len(omegas)} frequencies; it is not a partial run of these frequencies"
+        )
+    for k, r in enumerate(rows):
+        if r["omega"] != float(omegas[k]):
+            raise ModelError(
+                f"--resume: the partial table's frequency {k} is {r['omega']:.6g}, this run's "
+                f"is {omegas[k]:.6g}; resume with the --omega it ran"
+            )
+    return {k: (r, pts[k]) for k, r in enumerate(rows)}
+
+
+def _project(s, tt, w, amplitude, cycles, N, B, thermal):
+    """``G'``, ``G''`` of the stress samples ``s`` (cycles N, B) at times ``tt``: per member and
+    cycle, then the spread of the members (of the cycles with one member); ``(Gp, Gpp, (se',
+    se'', from_cycles))``."""
+    sn, cs = np.sin(w * tt), np.cos(w * tt)
+    per = s.reshape(cycles, N, B)
+    Gp_c = 2.0 / (amplitude * N) * np.einsum("cnb,cn->cb", per, sn.reshape(cycles, N))
+    Gpp_c = 2.0 / (amplitude * N) * np.einsum("cnb,cn->cb", per, cs.reshape(cycles, N))
+    Gp_m, Gpp_m = Gp_c.mean(0), Gpp_c.mean(0)
+    if thermal and B >= 2:
+        se = (Gp_m.std(ddof=1) / math.sqrt(B), Gpp_m.std(ddof=1) / math.sqrt(B), False)
+    elif thermal and cycles >= 2:
+        rt = math.sqrt(cycles)
+        se = (Gp_c.std(ddof=1) / rt, Gpp_c.std(ddof=1) / rt, True)
+    else:
+        se = (0.0, 0.0, False)
+    return float(Gp_m.mean()), float(Gpp_m.mean()), se
+
+
+@dataclass
+class _Drive:
+    """The driven runs of one frequency (one, or two with the subtraction), retried on failure."""
+
+    scene: Scene
+    model: Model
+    stress: BoundObservable
+    amplitude: float
+    cycles: int
+    transient: int
+    subtraction: bool
+    B: int
+    seed: int
+    reporters: Callable | None
+    start_label: str | None
+
+    def with_retries(self, k: int, w: float, spec: IntegratorSpec, N: int, st: State, retry):
+        """``(s, tt, options used, steps per cycle, retries)``; each try starts from ``st``
+        with its own copy of the random stream, so the first is the run as asked."""
+        ladder = _retries(spec) if retry else [({}, 1, "")]
+        tried = []
+        for opts, refine, what in ladder:
+            Nk = N * refine
+            sp = IntegratorSpec(
+                type=spec.type, dt=2 * math.pi / (w * Nk), **{**spec.options, **opts}
+            )
+            start = State(q=st.q.copy(), t=0.0, step=0, rng=copy.deepcopy(st.rng))
+            try:
+                s, tt = self.run(k, w, sp, Nk, start)
+            except NonFiniteError as e:  # Newton failed, non-finite or out of bounds
+                tried.append((what or "as asked", e))
+                continue
+            retries = [
+                {"tried": t, "error": str(e), "then": ladder[i + 1][2]}
+                for i, (t, e) in enumerate(tried)
+            ]
+            return s, tt, {"type": sp.type, **sp.options}, Nk, retries
+        what = f"oscillatory shear at omega = {w:.4g}, amplitude {self.amplitude:g}"
+        e = tried[-1][1]
+        if len(tried) > 1:
+            what += " (tried " + "; ".join(t for t, _ in tried) + ")"
+        _raise_driven(e, what)
+
+    def run(self, k: int, w: float, spec: IntegratorSpec, N: int, st: State):
+        """The stress samples of the measured cycles (cycles N, B) and their times."""
+        dt = spec.dt
+        run_w = RunSpec(
+            t_end=(self.transient + self.cycles) * N * dt,
+            burn_in=self.transient * N * dt,
+            ensemble=self.B,
+            seed=self.seed + k,
+            sample_every=1,
+        )
+        # the subtraction technique: the same state and random stream driven with -gamma_0
+        drives = [(self.amplitude, st.q, st.rng)]
+        if self.subtraction:
+            drives.append((-self.amplitude, st.q.copy(), copy.deepcopy(st.rng)))
+        s = 0.0
+        for sign, (amp, q0, rng) in enumerate(drives):
+            sim = build_simulation(
+                self.scene,
+                self.model,
+                self.reporters(k, w, sign) if self.reporters is not None else (),
+                integrator=build_integrator(self.model, spec),
+                run=run_w,
+                observe=[],
+                start=q0,
+                start_label=self.start_label or default_start(self.model, run_w),
+                rng=rng,
+                extra_observables=[self.stress],
+                protocol=OscillatoryStrain(self.model.imposed_strain, amp, w),
+                bounds_every=N,  # once per cycle: the energy bound costs an energy per check
+            )
+            res = sim.run()
+            part = res.samples[STRESS_KEY][self.transient * N + 1 :]
+            s = part if sign == 0 else 0.5 * (s - part)
+            tt = res.times[self.transient * N + 1 :]
+        return s, tt
 
 
 def _gk_resolution(
@@ -519,16 +738,21 @@ def _driven_run(sim, what: str):
     """
     try:
         return sim.run()
-    except StepFailedError as e:
+    except NonFiniteError as e:
+        _raise_driven(e, what)
+
+
+def _raise_driven(e: NonFiniteError, what: str):
+    """``e`` as the error the command line maps to its exit code, with ``what`` and advice."""
+    if isinstance(e, StepFailedError):
         raise ConvergenceError(
             f"{what}: {e}; a smaller --amplitude keeps the drive in the linear regime the "
             "moduli describe; otherwise lower integrator.dt or use tangent: per-member"
         ) from None
-    except NonFiniteError as e:  # non-finite or out of its physical bounds
-        raise RuntimeError(
-            f"{what}: {e}; raise --steps-per-cycle or lower integrator.dt; no moduli were "
-            "written for this frequency"
-        ) from None
+    raise RuntimeError(  # non-finite or out of its physical bounds
+        f"{what}: {e}; raise --steps-per-cycle or lower integrator.dt; no moduli were "
+        "written for this frequency"
+    ) from None
 
 
 def _burn_in(scene, model, spec: IntegratorSpec, st: State, T: float, n: int, w: float) -> State:
@@ -585,6 +809,15 @@ def _born(model: Model, q: np.ndarray, b: np.ndarray) -> np.ndarray:
     return out
 
 
+def _autocorrelation(s: np.ndarray) -> np.ndarray:
+    """Per-member autocorrelation ``C(k) = <ds_n ds_{n+k}>`` (n, B) of the samples ``s`` (n, B)
+    about each member's mean, by FFT (zero-padded: no wrap-around), unbiased per lag."""
+    n = len(s)
+    nfft = 1 << (2 * n - 1).bit_length()
+    F = np.fft.rfft(s - s.mean(axis=0), n=nfft, axis=0)
+    return np.fft.irfft(F * np.conj(F), n=nfft, axis=0)[:n] / (n - np.arange(n))[:, None]
+
+
 def _check_gk_model(model: Model) -> None:
     """Refuse a model Green-Kubo does not apply to (before any work)."""
     _check_model(model)
@@ -610,12 +843,21 @@ def green_kubo_moduli(
     t_max: float | None = None,
     every: int = 1,
     progress: Callable[[str], None] | None = None,
+    integrator: str | None = None,
+    theta: float | None = None,
 ) -> ModuliTable:
     """G', G'' from the equilibrium stress autocorrelation at ``gamma = 0`` (periodic cells;
     see the module docstring).  Runs ``scene.run.ensemble`` members for ``t_run`` (default
     ``scene.run.t_end``) from the equilibrium start, sampling every ``every`` steps; the
-    correlation is integrated up to ``t_max`` (default a quarter of the run)."""
+    correlation is integrated up to ``t_max`` (default a quarter of the run).  The dynamics
+    are the scene's integrator, or ``integrator`` (by name) at the scene's step; ``theta``
+    sets its theta."""
     spec = _integrator_spec(scene, "Green-Kubo")
+    if integrator is not None or theta is not None:
+        opts = spec.options if integrator in (None, spec.type) else {}
+        if theta is not None:
+            opts = {**opts, "theta": float(theta)}
+        spec = IntegratorSpec(type=integrator or spec.type, dt=spec.dt, **opts)
     model = scene.compile()
     _check_gk_model(model)
     run = scene.run
@@ -680,14 +922,7 @@ def green_kubo_moduli(
     res = _driven_run(sim, "green-kubo")
     s = res.samples[STRESS_KEY][1:]  # the samples after each block of `every` steps
     born /= n_born
-    ds = s - s.mean(axis=0)
-    # per-member autocorrelation by FFT (zero-padded: no wrap-around)
-    nfft = 1 << (2 * n_samp - 1).bit_length()
-    F = np.fft.rfft(ds, n=nfft, axis=0)
-    acf = (
-        np.fft.irfft(F * np.conj(F), n=nfft, axis=0)[:n_samp]
-        / (n_samp - np.arange(n_samp))[:, None]
-    )
+    acf = _autocorrelation(s)
     tmax = T / 4 if t_max is None else float(t_max)
     m = min(n_samp - 1, max(2, int(round(tmax / tau))))
     lags = np.arange(m + 1) * tau

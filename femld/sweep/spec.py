@@ -45,6 +45,7 @@ import copy
 import hashlib
 import itertools
 import json
+import re
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Literal
@@ -258,9 +259,14 @@ _OPEN = {("integrator",), ("model", "element_options")}
 
 
 def _split(path: str) -> list[str]:
-    parts = path.split(".")
+    """``model.filaments.0.material.EI`` or, as femld's messages write it,
+    ``model.filaments[0].material.EI``: the same path."""
+    parts = re.sub(r"\[(\d+)\]", r".\1", path).split(".")
     if not path or any(p == "" for p in parts):
-        raise SceneError(f"vary {path!r}: not a dotted path like model.filaments.0.material.EI")
+        raise SceneError(
+            f"vary {path!r}: not a dotted path like model.filaments.0.material.EI (or "
+            "model.filaments[0].material.EI)"
+        )
     return parts
 
 
