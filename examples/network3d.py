@@ -53,8 +53,10 @@ def main(argv=None):
     draw_network_3d(specs["rigid"], ax=ax, linewidth=0.7, crosslink_size=3)
     st = network_stats_3d(specs["rigid"])
     ax.set_title(
-        f"{st.n_filaments} filaments, {st.n_crosslinks} welds, "
-        f"$\\xi$ = {st.mesh_size:.2f} L, $l_c$ = {st.mean_crosslink_spacing:.2f} L",
+        f"{st.n_filaments} filaments of length L, {st.n_crosslinks} welds, mesh size "
+        f"$\\ell_m = \\sqrt{{3/\\rho}}$ = {st.mesh_size:.2f} L, mean crosslink spacing "
+        f"$l_c$ = {st.mean_crosslink_spacing:.2f} L\n(periodic cell {common['box']} L, "
+        f"{common['density']:g} filaments per L$^3$; $\\rho$: length per volume)",
         fontsize=10,
     )
     out = Path(args.out)

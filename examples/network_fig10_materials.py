@@ -52,7 +52,7 @@ def main(argv=None):
         # the twist-bend series nearly coincides with the ATP one: dashed, open markers and a
         # small offset in gamma keep both visible
         style = {"ls": "--", "mfc": "none", "shift": 1.06} if k == 2 else {"ls": "-", "shift": 1.0}
-        ax.loglog(g, ath / G_ref, style["ls"], color=f"C{k}", lw=1.2)
+        ax.loglog(g, ath / G_ref, style["ls"], color=f"C{k}", lw=1.2, label=f"{label} (athermal)")
         pos = tau > 0
         ax.errorbar(
             g[pos] * style["shift"],
@@ -63,14 +63,15 @@ def main(argv=None):
             mfc=style.get("mfc", f"C{k}"),
             ms=4,
             capsize=2,
-            label=f"{label} (thermal: 1 SE)",
+            label=f"{label} (thermal, 1 SE)",
         )
         print(f"{label}: G0 = {table.G0:.6g} ({table.G0 / G_ref:.4f} of ATP)")
         print(table.format())
     ax.set_xlabel("shear strain gamma (dimensionless)")
     ax.set_ylabel("shear stress tau / G0(F-ATP-actin) (dimensionless)")
     ax.set_title(
-        "lines: athermal; markers: thermal, metropolis zero-variance estimate (t* = 8, 4 runs)",
+        f"lines: athermal; markers: thermal, metropolis zero-variance estimate (t* = 8, "
+        f"{cfg['ensemble']} runs of {cfg['steps']} steps)",
         fontsize=8,
     )
     ax.legend(fontsize=8)

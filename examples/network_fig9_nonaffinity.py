@@ -38,19 +38,28 @@ def main(argv=None):
         rows = strain_sweep(scene, cfg["strains"]).rows()
     g = np.array([r["gamma"] for r in rows])
     afn_th = np.array([r["afn"] for r in rows])
+    afn_se = np.array([r.get("afn_sem", np.nan) for r in rows])  # older tables have none
     afn_ath = np.array([r["afn_athermal"] for r in rows])
     fig, ax = plt.subplots(figsize=(6.5, 4.5))
     ax.loglog(g, afn_ath, "C0-s", ms=4, label="without thermal noise (static equilibrium)")
-    ax.loglog(g, afn_th, "C3-o", ms=4, label="with thermal noise (mean displacement)")
-    ax.set_xlabel("shear strain gamma")
-    ax.set_ylabel("Afn (Eq. 19)")
-    ax.set_title("non-affinity of the network of Fig. 5", fontsize=9)
+    has = np.isfinite(afn_se)
+    ax.errorbar(
+        g, afn_th, yerr=np.where(has, afn_se, 0.0), fmt="C3-o", ms=4, capsize=3,
+        label="with thermal noise (mean displacement; 1 SE, jackknife over the runs)"
+        if has.any() else "with thermal noise (mean displacement; no SE in this table)",
+    )  # fmt: skip
+    ax.set_xscale("log")
+    ax.set_yscale("log")
+    ax.set_xlabel("shear strain gamma (dimensionless)")
+    ax.set_ylabel("Afn (Eq. 19, dimensionless)")
+    runs = "" if args.table else f", {cfg['ensemble']} runs of t* = 8 in {cfg['steps']} steps"
+    ax.set_title(f"non-affinity of the network of Fig. 5{runs}", fontsize=9)
     ax.legend(fontsize=8)
     out = save_figure(fig, args.out)
     for r in rows:
         print(
-            f"gamma = {r['gamma']:.4g}: Afn thermal {r['afn']:.4g}, athermal "
-            f"{r['afn_athermal']:.4g}"
+            f"gamma = {r['gamma']:.4g}: Afn thermal {r['afn']:.4g} +/- "
+            f"{r.get('afn_sem', float('nan')):.2g}, athermal {r['afn_athermal']:.4g}"
         )
     print(f"figure written to {out}")
 

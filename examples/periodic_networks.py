@@ -69,15 +69,19 @@ def sheared_cell(out: Path, gamma: float = 0.1, seed: int = 3) -> None:
     )
     fig, axs = plt.subplots(1, 2, figsize=(10, 4.8))
     draw_network(m, axs[0], x=x, show_reference=True)
-    axs[0].set_title(f"unwrapped, relaxed at gamma = {gamma} (grey: reference)", fontsize=9)
+    axs[0].set_title(rf"unwrapped, relaxed at $\gamma$ = {gamma} (grey: reference)", fontsize=9)
     draw_network(m, axs[1], x=x, wrap=True)
-    axs[1].set_title("folded into the Lees-Edwards cell", fontsize=9)
+    axs[1].set_title(
+        "folded into the Lees-Edwards cell (a filament leaving one side re-enters opposite)",
+        fontsize=9,
+    )
     for ax in axs:
-        ax.set_xlabel("x [L]")
-        ax.set_ylabel("y [L]")
+        ax.set_xlabel(r"$x$ [$L$]")
+        ax.set_ylabel(r"$y$ [$L$]")
     fig.suptitle(
-        f"periodic Mikado network, paper density (G0 = {G0:.4g} kT/L^2, "
-        f"sigma_xy = {sig[0, 1]:.4g} kT/L^2 at gamma = {gamma})",
+        rf"periodic Mikado network, paper density: $G_0$ = {G0:.4g} $k_BT/L^2$, "
+        rf"$\sigma_{{xy}}$ = {sig[0, 1]:.4g} $k_BT/L^2$ at $\gamma$ = {gamma} "
+        r"($L$ = 120 nm, $EI$ = 100 $k_BT L$, $EA$ = $10^6 k_BT/L$)",
         fontsize=10,
     )
     fig.tight_layout()
@@ -137,8 +141,8 @@ def spectrum(out: Path, quick: bool) -> None:
     print(f"oscillatory: {t_osc:.0f} s, Green-Kubo: {t_gk:.0f} s ({B} members each)")
     table.plot(
         out / "periodic_moduli.png",
-        "36-element periodic network, kT = 1e-3: oscillatory (implicit) and\n"
-        "Green-Kubo (metropolis), 16 members each; lines: exact T = 0; error bars 1 SE",
+        "36-element periodic network, kT = 1e-3: oscillatory (implicit theta = 1/2) and\n"
+        f"Green-Kubo (metropolis), {B} members each; black lines: exact T = 0",
     )
 
 

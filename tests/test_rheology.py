@@ -94,6 +94,58 @@ def test_green_kubo_agrees_with_oscillatory_shear_within_3_se():
             )
 
 
+@pytest.mark.validate
+def test_the_readme_thermal_cell_runs_at_the_nine_default_frequencies(tmp_path, capsys):
+    """`femld network mikado --periodic --kT 1` then `femld rheology` with the defaults (nine
+    frequencies 1e2..1e6): rc 0, every G' positive, every point run with at least
+    MIN_STEPS_PER_CYCLE steps per cycle and its members recorded.  The same cell's Green-Kubo
+    points (its metropolis chain accepts about 0.1 of its steps at the generated dt, so its
+    time correlations are not the Langevin dynamics') are marked unresolved with the reason,
+    never written as a confident result."""
+    from femld.networks.rheology import MIN_STEPS_PER_CYCLE
+
+    cell = tmp_path / "cellT.yaml"
+    assert femld_cli(["network", "mikado", "--periodic", "--kT", "1", "-o", str(cell)]) == 0
+    out = tmp_path / "o"
+    assert femld_cli(["rheology", str(cell), "--out", str(out), "--quiet"]) == 0
+    js = json.loads((out / "moduli.json").read_text())
+    rows = js["rows"]
+    assert len(rows) == 9 and js["complete"] is True
+    assert all(r["G_storage"] > 0 for r in rows), [r["G_storage"] for r in rows]
+    assert all(r["G_storage_sem"] > 0 for r in rows)
+    assert all(p["steps_per_cycle"] >= MIN_STEPS_PER_CYCLE for p in js["points"])
+    assert all(p["members"] == 4 for p in js["points"])
+    gk = tmp_path / "gk"
+    args = ["rheology", str(cell), "--method", "green-kubo", "--omega", "1e4,1e5"]
+    assert femld_cli([*args, "--out", str(gk), "--quiet"]) == 0
+    err = capsys.readouterr().err
+    g = json.loads((gk / "moduli.json").read_text())
+    assert g["green_kubo"]["resolved"] is False
+    assert "acceptance" in err and "marked unresolved" in err, err
+
+
+def test_green_kubo_names_dynamics_that_are_not_langevin():
+    """The two ways a run's dynamics miss the correlation Green-Kubo needs: a Metropolis chain
+    that rejects (acceptance < 0.9) and a theta > 1/2 step that damps the stiffest mode's
+    variance by more than 1 %; theta = 1/2 and an accepting chain pass."""
+    from femld.networks.rheology import _gk_dynamics
+    from femld.scene import IntegratorSpec
+    from femld.timestep import time_scales
+
+    sc = thermal_lattice(2, 1)
+    m = sc.compile()
+    lam = time_scales(m).lambda_max
+    metro = IntegratorSpec(type="metropolis", dt=1e-3)
+    assert _gk_dynamics(m, metro, {"acceptance": 0.95}) == []
+    (w,) = _gk_dynamics(m, metro, {"acceptance": 0.5})
+    assert "acceptance is 0.500" in w
+    half = IntegratorSpec(type="implicit", dt=10 / lam, theta=0.5)
+    assert _gk_dynamics(m, half, {}) == []
+    (w,) = _gk_dynamics(m, IntegratorSpec(type="implicit", dt=10 / lam, theta=1.0), {})
+    assert "lambda_max dt = 10" in w and "83.3 %" in w, w  # 1 - 1/(1 + 5)
+    assert _gk_dynamics(m, IntegratorSpec(type="implicit", dt=0.01 / lam, theta=1.0), {}) == []
+
+
 def test_metropolis_scene_runs_implicit_with_a_warning_and_no_integrator_is_fine():
     tab = oscillatory_moduli(
         lattice_scene(integrator={"type": "metropolis", "dt": 1e-3}),

@@ -118,9 +118,33 @@ def test_strain_sweep_table_thermal_and_athermal():
     for r in rows:
         assert np.isfinite(r["tau"]) and r["tau_sem"] > 0
         assert r["tau_athermal"] == pytest.approx(r["gamma"] * table.G0, rel=0.05)
+        assert 0 < r["afn_sem"] < r["afn"], r  # the jackknife over the 4 members
     assert table.to_csv().splitlines()[0] == ",".join(table.COLUMNS)
     tr = regime_transitions(table)
     assert set(tr) == {"I_II", "II_III"}
+
+
+def test_the_nonaffinity_error_is_the_jackknife_over_members():
+    """For Afn of the mean displacement the jackknife SE over members: zero for identical
+    members, and for members differing by independent noise it agrees with the spread of Afn
+    over independent ensembles (a check of the estimator, 400 ensembles of 8: within 15 %)."""
+    from femld.networks.shear import _model, _nonaffinity_with_error
+
+    (_, _, _, q), *_ = athermal_response(frame(h=0.25), [0.01])
+    model = _model(frame(h=0.25), 0.01)
+    x0 = model.full(q[None])[0]
+    _, se0 = _nonaffinity_with_error(model, np.repeat(x0[None], 5, axis=0))
+    assert se0 == 0.0
+    rng = np.random.default_rng(3)
+    scale = 0.02 * np.abs(x0).max()
+    est, ses = [], []
+    for _ in range(400):
+        members = x0 + scale * rng.standard_normal((8, len(x0)))
+        a, se = _nonaffinity_with_error(model, members)
+        est.append(a)
+        ses.append(se)
+    spread = np.std(est, ddof=1)
+    assert abs(np.mean(ses) / spread - 1) < 0.15, (np.mean(ses), spread)
 
 
 def test_shear_cli_writes_csv_and_json(tmp_path):

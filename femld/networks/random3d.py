@@ -689,9 +689,10 @@ def draw_network_3d(
         ax.set_ylim(allp[:, 1].min(), allp[:, 1].max())
         ax.set_zlim(allp[:, 2].min(), allp[:, 2].max())
     ax.set_box_aspect(tuple(size) if wrap else tuple(np.ptp(np.concatenate(Xs), axis=0)))
-    ax.set_xlabel("x")
-    ax.set_ylabel("y")
-    ax.set_zlabel("z")
+    # the spec's length unit (the generators' L: the filament length scale)
+    ax.set_xlabel("x [L]")
+    ax.set_ylabel("y [L]")
+    ax.set_zlabel("z [L]")
     return ax
 
 

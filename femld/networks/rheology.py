@@ -32,8 +32,11 @@ linear response to ``gamma(t)`` follows from equilibrium fluctuations at ``gamma
 with ``C(t) = <ds(0) ds(t)>`` the autocorrelation of the conjugate stress and ``G_infty =
 <b^T K_t b> / V`` the Born (affine, instantaneous) term.  The integral is the trapezoidal rule on
 the sampled correlation up to ``t_max``; the standard error is the spread of the members'
-estimates.  Both methods agree within their error bars on the exact sampler's dynamics
-(``tests/test_rheology.py``).
+estimates.  The formula needs the correlation of the Langevin dynamics: the points are marked
+unresolved (``info["green_kubo"]["resolved"]``, with a warning) where the run is short against
+``tau_1``, where a Metropolis chain rejects (acceptance below :data:`GK_MIN_ACCEPTANCE`) or
+where a theta > 1/2 step damps the stiffest mode's variance (:data:`GK_MAX_DAMPING`).  Where the
+dynamics are resolved both methods agree within their error bars (``tests/test_rheology.py``).
 """
 
 from __future__ import annotations
@@ -82,6 +85,16 @@ MIN_STEPS_PER_CYCLE = 16
 #: correlation window of at least GK_WINDOW_TAU of them; points outside are marked unresolved
 GK_RUN_TAU = 4.0
 GK_WINDOW_TAU = 1.0
+#: Green-Kubo reads the physical dynamics' time correlation off the run.  A Metropolis chain has
+#: it only where (almost) every step is accepted: a rejection stalls the chain, which stretches
+#: the correlation and stiffens the moduli (the README's thermal Mikado cell at acceptance 0.11
+#: gave G'(1e4) = 5.2e5 +/- 0.4e5 against 7.2e4 +/- 1.1e4 by oscillatory shear)
+GK_MIN_ACCEPTANCE = 0.9
+#: the theta-method's stationary variance of a mode of rate lambda is ``1 / (1 + (theta - 1/2)
+#: lambda dt)`` of the exact one (the OU recursion): the stress variance term needs it within
+#: this fraction on the stiffest mode (implicit theta = 1 on the same cell gave a variance term
+#: of 2.6e5 against the exact sampler's 6.2e5)
+GK_MAX_DAMPING = 0.01
 
 COLUMNS = ("omega", "G_storage", "G_loss", "G_storage_sem", "G_loss_sem", "method")
 
@@ -168,6 +181,8 @@ class ModuliTable:
         exact = self.info.get("exact_zero_temperature")
         styles = {"oscillatory": ("o", "-"), "green-kubo": ("s", "--")}
         values = np.array(self.G_storage + self.G_loss, float)
+        gk = self.info.get("green_kubo", {})
+        unresolved = ", unresolved: see the warnings" if gk.get("resolved") is False else ""
         for meth in dict.fromkeys(self.method):
             rows = self.rows(meth)
             w = np.array([r["omega"] for r in rows])
@@ -187,7 +202,7 @@ class ModuliTable:
                     color=col,
                     capsize=3,
                     mfc="white" if meth == "green-kubo" else col,
-                    label=f"{name} ({meth})",
+                    label=f"{name} ({meth}{unresolved if meth == 'green-kubo' else ''})",
                 )
         if exact:
             for key, ls, name in (("G_storage", "-", "G'"), ("G_loss", "--", "G''")):
@@ -726,6 +741,39 @@ def _gk_resolution(
     )
 
 
+def _gk_dynamics(model: Model, spec: IntegratorSpec, summary: dict) -> list[str]:
+    """Warnings where the run's dynamics are not the Langevin dynamics whose correlation the
+    Green-Kubo formula needs: a Metropolis acceptance below :data:`GK_MIN_ACCEPTANCE`, or a
+    theta-method (theta > 1/2) that damps the stiffest mode's variance by more than
+    :data:`GK_MAX_DAMPING`."""
+    out = []
+    acc = summary.get("acceptance")
+    if acc is not None and acc < GK_MIN_ACCEPTANCE:
+        out.append(
+            f"green-kubo: the {spec.type} acceptance is {acc:.3f} < {GK_MIN_ACCEPTANCE}: each "
+            "rejected step stalls the chain, so its time correlations are not those of the "
+            "Langevin dynamics and the moduli come out too stiff; these points are marked "
+            "unresolved; lower integrator.dt until the acceptance is above "
+            f"{GK_MIN_ACCEPTANCE} (femld validate prints it), or use --method oscillatory"
+        )
+    theta = float(spec.options.get("theta", 0.5))
+    if acc is None and theta > 0.5 and model.n_red <= 4000:
+        from ..timestep import time_scales
+
+        h = time_scales(model).lambda_max * spec.dt
+        damp = 1 - 1 / (1 + (theta - 0.5) * h)
+        if damp > GK_MAX_DAMPING:
+            out.append(
+                f"green-kubo: {spec.type} theta = {theta:g} at dt = {spec.dt:.3g} damps the "
+                f"stationary variance of the stiffest mode (lambda_max dt = {h:.3g}) by "
+                f"{100 * damp:.3g} %, so the stress variance term is biased; these points are "
+                "marked unresolved; use theta = 1/2, a step below "
+                f"{GK_MAX_DAMPING / ((theta - 0.5) * h / spec.dt):.3g}, or the metropolis "
+                "sampler at an acceptance above 0.9"
+            )
+    return out
+
+
 def _with_info(table: ModuliTable, info: dict) -> ModuliTable:
     table.info.update(info)
     return table
@@ -930,6 +978,8 @@ def green_kubo_moduli(
     wts[0] = wts[-1] = 0.5 * tau
     table = ModuliTable()
     tau_1, resolved, warns = _gk_resolution(sim.tau_1, T, m * tau)
+    dyn = _gk_dynamics(model, spec, res.summary)
+    resolved, warns = resolved and not dyn, warns + dyn
     for w in omegas:
         ker = np.exp(-1j * w * lags) * wts
         Gs = born - (V / kT) * acf[0] + 1j * w * (V / kT) * (ker @ acf[: m + 1])

@@ -19,7 +19,7 @@ Quantities (units of the scene; reduced units ``kT = xi = L = 1`` in the example
 :func:`strain_sweep` runs every strain level with thermal noise (the scene's bath and
 integrator) and without (static Newton equilibrium with continuation from the previous level)
 and returns a :class:`ShearTable` (``gamma, tau, tau_sem, afn, tau_athermal, afn_athermal``,
-the ratios to ``G0``, and ``tau_zv, tau_zv_sem, acceptance``).  Thermal levels run with an
+the ratios to ``G0``, and ``tau_zv, tau_zv_sem, acceptance, afn_sem``).  Thermal levels run with an
 exact sampler (``integrator: metropolis``, the default of :func:`femld.networks.paper_scene`)
 also give the zero-variance estimate ``tau_zv`` of the same average: the plate force plus a
 Stein control variate of zero mean under ``exp(-U_eff / kT)``, which removes the harmonic part
@@ -222,7 +222,7 @@ def athermal_response(network, strains: Sequence[float], tol: float = 1e-9, max_
 
 
 class _MeanDisplacement(Reporter):
-    """Accumulates the ensemble- and time-averaged full displacement after ``burn_in``."""
+    """Accumulates each member's time-averaged full displacement after ``burn_in``."""
 
     def __init__(self, every: int, burn_in: float):
         super().__init__(every)
@@ -233,13 +233,32 @@ class _MeanDisplacement(Reporter):
     def report(self, sim, snap) -> None:
         if snap.t + 1e-15 < self.burn_in:
             return
-        m = snap.x.mean(axis=0)
-        self.total = m if self.total is None else self.total + m
+        self.total = snap.x.copy() if self.total is None else self.total + snap.x
         self.count += 1
 
     @property
-    def mean(self) -> np.ndarray:
+    def members(self) -> np.ndarray:
+        """(B, n) time averages of the members."""
         return self.total / max(self.count, 1)
+
+    @property
+    def mean(self) -> np.ndarray:
+        """(n,) the ensemble and time average."""
+        return self.members.mean(axis=0)
+
+
+def _nonaffinity_with_error(model: Model, members: np.ndarray) -> tuple[float, float]:
+    """Eq. 19 of the ensemble-mean displacement and its jackknife standard error over the
+    (independent) members, ``sqrt((B - 1)/B sum_b (A_(b) - A_(.))^2)`` with ``A_(b)`` the value
+    without member ``b`` (NaN with one member): Afn is a nonlinear function of the mean, so
+    the error of the mean does not carry over by itself."""
+    B = len(members)
+    afn = float(_nonaffinity(model, members.mean(axis=0)[None, :])[0])
+    if B < 2:
+        return afn, float("nan")
+    loo = (members.sum(axis=0)[None, :] - members) / (B - 1)
+    a = _nonaffinity(model, loo)
+    return afn, float(np.sqrt((B - 1) / B * np.sum((a - a.mean()) ** 2)))
 
 
 #: summary key of the zero-variance plate force of a thermal level (a periodic cell's:
@@ -331,13 +350,16 @@ class ShearPoint:
     ``tau_zv, tau_zv_sem`` the zero-variance estimate of the same average (NaN unless the
     level's integrator samples the Boltzmann distribution exactly), ``acceptance`` the
     fraction of accepted moves of a Metropolis-adjusted integrator, ``start`` how the thermal
-    runs started (the run summary's ``start``) and ``dt`` the step that was used.
+    runs started (the run summary's ``start``) and ``dt`` the step that was used.  ``afn`` is
+    Eq. 19 of the thermal mean displacement, ``afn_sem`` its jackknife standard error over the
+    members.
     """
 
     gamma: float
     tau: float = float("nan")
     tau_sem: float = float("nan")
     afn: float = float("nan")
+    afn_sem: float = float("nan")
     tau_athermal: float = float("nan")
     afn_athermal: float = float("nan")
     tau_zv: float = float("nan")
@@ -382,6 +404,7 @@ class ShearTable:
         "tau_zv_sem",
         "tau_zv_over_G0",
         "acceptance",
+        "afn_sem",
     )
 
     def column(self, name: str) -> np.ndarray:
@@ -662,7 +685,7 @@ def strain_sweep(
                     "mostly those of the start; lower integrator.dt (femld validate "
                     "recommends one) and raise the step count"
                 )
-            p.afn = float(_nonaffinity(model, mean.mean[None, :])[0])
+            p.afn, p.afn_sem = _nonaffinity_with_error(model, mean.members)
             thermal_done.append(i)
             if on_level is not None:
                 on_level(snapshot(False))
@@ -671,7 +694,7 @@ def strain_sweep(
 
 #: the columns a thermal level fills (taken over from an interrupted sweep's table)
 THERMAL_FIELDS = (
-    "tau", "tau_sem", "afn", "tau_zv", "tau_zv_sem", "acceptance", "force", "force_sem",
+    "tau", "tau_sem", "afn", "afn_sem", "tau_zv", "tau_zv_sem", "acceptance", "force", "force_sem",
     "force_zv", "force_zv_sem", "n_samples", "wall_s", "dt", "start",
 )  # fmt: skip
 
