@@ -36,8 +36,9 @@ def main(argv=None):
     import matplotlib.pyplot as plt
 
     tstar, steps = (1.0, 60) if args.smoke else ((8.0, 400) if args.quick else (24.0, 1200))
+    B = 4 if args.smoke or args.quick else 8
     net = sheared(paper_network(), GAMMA)
-    scene = paper_scene(net, tstar=tstar, steps=steps, ensemble=4, seed=11, sample_every=1)
+    scene = paper_scene(net, tstar=tstar, steps=steps, ensemble=B, seed=11, sample_every=1)
     # without a bath: relaxation dynamics from the affine start (implicit, theta = 1)
     cold_net = net.model_copy(update={"bath": None})
     cold = paper_scene(cold_net, tstar=tstar, steps=steps, ensemble=1, seed=11, sample_every=1)
@@ -55,17 +56,21 @@ def main(argv=None):
         pass
     EI = net.filaments[0].material.EI
     to_tstar = np.pi**4 * EI  # t* = pi^4 t EI / (xi L^4)
-    fig, (ax, zoom) = plt.subplots(1, 2, figsize=(13, 4.6))
+    fig, (ax, zoom) = plt.subplots(1, 2, figsize=(13, 5.4))
     series = (
         (hot_res, "shear_force", "with thermal noise (metropolis), plain", "C3"),
         (hot_res, "shear_force:zv", "with thermal noise, zero-variance estimate", "C1"),
         (cold_res, "shear_force", "without noise (relaxation, implicit)", "C0"),
     )
-    for res, key, lab, c in series:
+    for z, (res, key, lab, c) in enumerate(series):
         F = res.samples[key].mean(axis=1)
         run = np.cumsum(F) / np.arange(1, len(F) + 1)
         ax.plot(res.times * to_tstar, F, color=c, lw=0.5, alpha=0.35)
-        ax.plot(res.times * to_tstar, run, color=c, lw=2, label=f"{lab}: running average")
+        # the zero-variance average lies on the athermal lines' scale: drawn last, on top
+        ax.plot(
+            res.times * to_tstar, run, color=c, lw=2.5 if key.endswith(":zv") else 2,
+            zorder=5 if key.endswith(":zv") else 3 + z, label=f"{lab}: running average",
+        )  # fmt: skip
     ax.axhline(F_static, color="k", ls="--", lw=1, label=f"static, femld Newton: {F_static:.4g}")
     if F_ops is not None:
         ax.axhline(F_ops, color="C2", ls=":", lw=2, label=f"static, OpenSees: {F_ops:.4g}")
@@ -78,12 +83,20 @@ def main(argv=None):
     hi = max(F_static, *(x[len(x) // 20 :].max() for x in runs))
     pad = 0.5 * (hi - lo) + 1e-9
     ax.set_ylim(lo - pad, hi + pad)
-    # (b) the same runs on the scale of the athermal force: the zero-variance running average
-    F = hot_res.samples["shear_force:zv"].mean(axis=1)
-    run = np.cumsum(F) / np.arange(1, len(F) + 1)
+    # (b) the same runs on the scale of the athermal force: the zero-variance average over the
+    # samples after the burn-in (the summary's), with the members' spread as its 1 SE band
+    after = hot_res.times >= scene.run.burn_in
+    Fm = hot_res.samples["shear_force:zv"][after]  # (n, B)
+    per = np.cumsum(Fm, axis=0) / np.arange(1, len(Fm) + 1)[:, None]
+    run, band = per.mean(axis=1), per.std(axis=1, ddof=1) / np.sqrt(B)
+    ta = hot_res.times[after] * to_tstar
+    zoom.fill_between(ta, run - band, run + band, color="C1", alpha=0.25, lw=0)
+    s_end = hot_res.summary["observables"]["shear_force:zv"]
     zoom.plot(
-        hot_res.times * to_tstar, run, color="C1", lw=2, label=f"{series[1][2]}: running average"
-    )
+        ta, run, color="C1", lw=2,
+        label=f"with thermal noise, zero-variance estimate: average from the burn-in on, "
+        f"1 SE band ({B} runs); final {s_end['mean']:.3g} +/- {s_end['sem']:.2g}",
+    )  # fmt: skip
     # the relaxation is deterministic: its force itself, not a running average
     zoom.plot(
         cold_res.times * to_tstar,
@@ -93,17 +106,21 @@ def main(argv=None):
         label="without noise (relaxation, implicit): force",
     )
     zoom.axhline(F_static, color="k", ls="--", lw=1, label="static (athermal) force")
-    z = np.concatenate([run[len(run) // 10 :], [F_static]])
+    z = np.concatenate([(run - band)[len(run) // 10 :], (run + band)[len(run) // 10 :], [F_static]])
     zpad = 0.3 * (z.max() - z.min()) + 1e-9
     zoom.set_ylim(z.min() - zpad, z.max() + zpad)
-    zoom.set_xlabel("t* = pi^4 t EI / (xi L^4)")
-    zoom.set_ylabel("plate force F (kT / L)")
+    zoom.set_xlabel(r"$t^* = \pi^4 t EI / (\xi L^4)$ (thermal: sampler time, steps x dt)")
+    zoom.set_ylabel(r"plate force $F$ [$k_BT / L$]")
     zoom.set_title("(b) zoom: zero-variance estimate and relaxation", fontsize=10)
-    zoom.legend(fontsize=8)
-    ax.set_xlabel("t* = pi^4 t EI / (xi L^4) (thermal: sampler time, steps x dt)")
-    ax.set_ylabel("plate force F (kT / L)")
-    ax.set_title(f"(a) plate force at gamma = {GAMMA:g} (network of Fig. 5)", fontsize=10)
-    ax.legend(fontsize=8)
+    zoom.legend(fontsize=7, loc="upper center", bbox_to_anchor=(0.5, -0.16))
+    ax.set_xlabel(r"$t^* = \pi^4 t EI / (\xi L^4)$ (thermal: sampler time, steps x dt)")
+    ax.set_ylabel(r"plate force $F$ [$k_BT / L$]")
+    ax.set_title(
+        rf"(a) plate force at $\gamma$ = {GAMMA:g} (network of Fig. 5; thermal: mean of {B} runs)",
+        fontsize=10,
+    )
+    # below the axes: the running averages it would cover are the point of the panel
+    ax.legend(fontsize=7, loc="upper center", bbox_to_anchor=(0.5, -0.16), ncol=2)
     out = save_figure(fig, args.out)
     s_hot = hot_res.summary["observables"]["shear_force"]
     s_zv = hot_res.summary["observables"]["shear_force:zv"]

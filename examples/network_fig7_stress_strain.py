@@ -25,8 +25,8 @@ from network_common import mode_parser, paper_network, paper_scene, settings
 from femld.networks.shear import ShearTable, regime_transitions, strain_sweep
 
 PANELS = (
-    ("ATP-120nm", "(a) L = 120 nm: EI/(kT L) = 100, EA L/kT = 1e6"),
-    ("ATP-1.2um", "(b) L = 1.2 um: EI/(kT L) = 10, EA L/kT = 1e7"),
+    ("ATP-120nm", r"(a) $L$ = 120 nm: $EI/(k_BT L)$ = 100, $EA L/k_BT$ = $10^6$"),
+    ("ATP-1.2um", r"(b) $L$ = 1.2 µm: $EI/(k_BT L)$ = 10, $EA L/k_BT$ = $10^7$"),
 )
 
 
@@ -57,14 +57,28 @@ def plot_panel(ax, table, title):
     ath = table.column("tau_athermal_over_G0")
     tstar = table.meta.get("tstar", 8.0)
     acc = np.nanmean(table.column("acceptance"))
-    ax.loglog(g, g, "k:", lw=1, label="linear response tau = G0 gamma")
+    raw_sem = table.column("tau_sem") / table.G0
+    ax.loglog(g, g, "k:", lw=1, label=r"linear response $\tau = G_0\gamma$")
     ax.loglog(g, ath, "C0-", lw=1.5, label="without thermal noise")
-    ax.plot(g[raw > 0], raw[raw > 0], ".", color="0.6", ms=4, label="with noise, plain average")
+
+    def bars(y, e):
+        """1 SE bars on a log axis: a lower bar that would reach 0 stops at y / 20 (drawn
+        with a caret there), so no bar leaves the axis."""
+        low = np.minimum(e, 0.95 * y)
+        return np.vstack([low, e]), e >= 0.95 * y
+
+    rpos = raw > 0
+    e_raw, _ = bars(raw[rpos], raw_sem[rpos])
+    ax.errorbar(
+        g[rpos] * 1.04, raw[rpos], yerr=e_raw, fmt=".", color="0.6", ms=4, capsize=1.5, lw=0.8,
+        label="with noise, plain average, 1 SE",
+    )  # fmt: skip
     pos = tau > 0
+    e_zv, open_low = bars(tau[pos], sem[pos])
     ax.errorbar(
         g[pos],
         tau[pos],
-        yerr=sem[pos],
+        yerr=e_zv,
         fmt="o",
         color="C3",
         ms=4,
@@ -75,6 +89,9 @@ def plot_panel(ax, table, title):
             f"acceptance {acc:.2f})"
         ),
     )
+    if np.any(open_low):
+        gl, yl = g[pos][open_low], 0.05 * tau[pos][open_low]
+        ax.plot(gl, yl, "v", color="C3", ms=4, label="lower 1 SE bar reaches 0 (cut)")
     if np.any(~pos):
         ax.plot(
             g[~pos],
@@ -91,7 +108,7 @@ def plot_panel(ax, table, title):
             gk = np.interp(tr[key], ath, g)
             ax.axvline(gk, color="0.5", ls="--", lw=0.8)
             ax.annotate(
-                f"{lab}\ntau/G0 = {tr[key]:.3g}",
+                f"{lab} at $\\gamma$ = {gk:.2g}\n($\\tau/G_0$ = {tr[key]:.3g})",
                 (gk, y),
                 xycoords=("data", "axes fraction"),
                 xytext=(3, 0),
@@ -101,8 +118,10 @@ def plot_panel(ax, table, title):
                 ha="left",
                 bbox={"fc": "white", "ec": "none", "alpha": 0.8, "pad": 1},
             )
-    ax.set_xlabel("shear strain gamma (dimensionless)")
-    ax.set_ylabel("shear stress tau / G0 (dimensionless)")
+    ax.set_xlabel(r"shear strain $\gamma$ (dimensionless)")
+    ax.set_ylabel(r"shear stress $\tau / G_0$ (dimensionless)")
+    if acc < 0.2:  # a chain that hardly moves shows its start, and says so
+        title += f"\nNOT MIXED: acceptance {acc:.2f}, the thermal points are near their start"
     ax.set_title(title, fontsize=9)
     ax.legend(fontsize=6.5, loc="lower right")
     return tr

@@ -146,26 +146,39 @@ def main(argv=None):
     dev = G - G_inf
 
     fig, (a1, a2) = plt.subplots(1, 2, figsize=(10, 4.2))
-    a1.errorbar(1.0 / W, G, yerr=sem, fmt="o", color="C0", capsize=3, label="mean over seeds")
+    n_seeds = min(r["seeds"] for r in rows)
+    a1.errorbar(
+        1.0 / W, G, yerr=sem, fmt="o", color="C0", capsize=3,
+        label=f"mean over networks, error bars 1 SE (>= {n_seeds} seeds per size)",
+    )  # fmt: skip
     x = np.linspace(0.02, 1.05 / W.min(), 100)
     a1.plot(
         x,
         G_inf + A * x**p,
         "-",
         color="C1",
-        label=f"$G_0(\\infty) + A W^{{-{p:.2f}}}$, $G_0(\\infty)$ = {G_inf:.3g}",
+        label=f"fit $G_0(\\infty) + A W^{{-{p:.2f}}}$: $G_0(\\infty)$ = {G_inf:.3g} "
+        f"(1 SE range {lo:.3g} - {hi:.3g})",
     )
-    a1.set_xlabel("1 / W  [1/L]")
-    a1.set_ylabel(r"$G_0$  [kT / L$^2$]")
+    a1.axhspan(lo, hi, color="C1", alpha=0.15, lw=0, label=r"$G_0(\infty)$ range ($\chi^2$ + 1)")
+    a1.set_xlabel(r"$1 / W$  [1/$L$]")
+    a1.set_ylabel(r"$G_0$  [$k_BT / L^2$]")
     a1.set_xlim(0.0, None)
-    a1.set_title("(a) linear modulus against inverse cell size")
-    a1.legend(fontsize=8)
+    a1.set_title("(a) linear modulus against inverse cell size", fontsize=10)
+    a1.legend(fontsize=8, loc="upper left")
     up = dev > 0  # the points below the plateau have no place on a log scale
-    a2.errorbar(W[up], dev[up], yerr=np.minimum(sem, 0.9 * dev)[up], fmt="o", color="C0", capsize=3)
+    a2.errorbar(
+        W[up], dev[up], yerr=np.minimum(sem, 0.9 * dev)[up], fmt="o", color="C0", capsize=3,
+        label="1 SE of $G_0(W)$",
+    )  # fmt: skip
+    # where the points lie across the fitted G0(inf)'s own 1 SE range (not in the bars)
+    span = up & (G - hi > 0)
+    a2.vlines(W[span] * 1.04, (G - hi)[span], (G - lo)[span], color="0.5", lw=2, alpha=0.5,
+              label=r"shift over the $G_0(\infty)$ range")  # fmt: skip
     a2.loglog(W, A * W**-p, "-", color="C1", label=f"$A\\, W^{{-{p:.2f}}}$")
-    a2.set_xlabel("W  [L]")
-    a2.set_ylabel(r"$|G_0(W) - G_0(\infty)|$  [kT / L$^2$]")
-    a2.set_title("(b) finite-size correction")
+    a2.set_xlabel(r"$W$  [$L$]")
+    a2.set_ylabel(r"$G_0(W) - G_0(\infty)$  [$k_BT / L^2$]")
+    a2.set_title(f"(b) finite-size correction (fitted $G_0(\\infty)$ = {G_inf:.3g})", fontsize=10)
     a2.legend(fontsize=8)
     path = save_figure(fig, args.out)
     print(f"{time.perf_counter() - t0:.1f} s; figure written to {path}")

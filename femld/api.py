@@ -12,6 +12,7 @@ from ._version import __version__
 from .errors import ModelError, SceneError
 from .observables import compile_observables, evaluate
 from .scene import IntegratorSpec, RunSpec, Scene
+from .threads import limit, policy_line
 
 __all__ = [
     "auto_dt",
@@ -213,11 +214,18 @@ def validate_scene(scene: Scene, progress=None) -> list[str]:
 
     ``progress(text)``, when given, is told each phase as it starts (compile, time scales,
     the integrator's set-up with the exact sampler's pilot, the run checks): on a large network
-    these take seconds to minutes, and ``femld validate`` shows them on a terminal."""
+    these take seconds to minutes, and ``femld validate`` shows them on a terminal.  The checks
+    run under the one thread policy (:mod:`femld.threads`), as the run would."""
     say = progress or (lambda text: None)
     say("compiling the model")
     model = scene.compile()
+    with limit(model.n_red):
+        return _validate_lines(scene, model, say)
+
+
+def _validate_lines(scene: Scene, model, say) -> list[str]:
     lines = model.summary_lines()
+    lines.append(policy_line(model.n_red))
     compile_observables(model, scene.observe)
     if scene.observe:
         lines.append("observables: " + ", ".join(o.key for o in scene.observe))

@@ -39,6 +39,7 @@ from .integrators.base import Integrator, State
 from .observables import compile_observables, evaluate
 from .reporters.base import Snapshot
 from .scene import ObservableSpec, RunSpec
+from .threads import SINGLE_THREAD_MAX_DOFS, limit
 
 __all__ = [
     "Simulation",
@@ -319,10 +320,9 @@ class Simulation:
     ENERGY_BOUND_KT = 100.0
     #: any run stops when a node moves by more than this many times the model's size
     DISPLACEMENT_BOUND = 100.0
-    #: up to this many free DOFs the run limits BLAS to one thread: the dense products and
-    #: solves of small models are far cheaper than the threads' start-up and contention
-    #: (measured 1.7 ms against 12 ms per implicit step of a 309-DOF network on 2 cores)
-    SINGLE_THREAD_MAX_DOFS = 4000
+    #: up to this many free DOFs the run limits BLAS to one thread unless ``FEMLD_THREADS``
+    #: says otherwise (:mod:`femld.threads`, the one thread policy)
+    SINGLE_THREAD_MAX_DOFS = SINGLE_THREAD_MAX_DOFS
     #: a thermal run shorter than this many slowest relaxation times gets a warning
     MIN_RUN_TAU = 2.0
 
@@ -457,12 +457,8 @@ class Simulation:
 
     def run(self, state: State | None = None) -> Result:
         """Run to ``t_end`` from ``state`` (default: :meth:`Model.initial_q`, ``t = 0``)."""
-        if self.model.n_red <= self.SINGLE_THREAD_MAX_DOFS:
-            from threadpoolctl import threadpool_limits
-
-            with threadpool_limits(limits=1, user_api="blas"):
-                return self._run(state)
-        return self._run(state)
+        with limit(self.model.n_red):  # the one thread policy (femld.threads)
+            return self._run(state)
 
     def _run(self, state: State | None) -> Result:
         model, spec = self.model, self.run_spec

@@ -16,6 +16,7 @@ import numpy as np
 from .assembly import internal_force, tangent_stiffness, total_energy
 from .errors import ConvergenceError
 from .linalg import sparse_solve
+from .threads import limit
 
 __all__ = [
     "solve_static",
@@ -35,7 +36,7 @@ class StaticResult:
 
 
 def solve_static(model, q0=None, tol: float = 1e-10, max_iter: int = 50) -> StaticResult:
-    """Static equilibrium of ``model``.
+    """Static equilibrium of ``model``, under the one thread policy (:mod:`femld.threads`).
 
     Parameters
     ----------
@@ -44,6 +45,11 @@ def solve_static(model, q0=None, tol: float = 1e-10, max_iter: int = 50) -> Stat
     tol : float
         Relative tolerance on the residual norm (relative to the load scale).
     """
+    with limit(model.n_red):
+        return _solve_static(model, q0, tol, max_iter)
+
+
+def _solve_static(model, q0, tol: float, max_iter: int) -> StaticResult:
     if model.linear:
         q = _solve(model.K, model.f, "the stiffness matrix")
         r = model.f - model.K @ q

@@ -16,9 +16,13 @@ export, resume, plot, view), :mod:`.sweep` (sweep), :mod:`.network` (shear, netw
 from __future__ import annotations
 
 import argparse
+import os
 import re
+import sys
 
 from .._version import __version__
+from ..errors import SceneError
+from ..threads import ENV, SINGLE_THREAD_MAX_DOFS, parse_threads
 from .common import (
     OUTPUTS,
     _interrupted,
@@ -112,12 +116,25 @@ class _HelpFormatter(argparse.HelpFormatter):
 _ROLE = re.compile(r":(?:mod|func|class|meth|attr|data):`~?([^`]+)`")
 
 
+#: the commands that run work, each with ``--threads N`` (the one thread policy)
+_WORKING = ("run", "solve", "validate", "sweep", "resume", "shear", "rheology")
+
+
 def _one_style(commands: dict) -> None:
     """One placeholder per kind of output path (``DIR``, ``FILE``), the defaults in the help
     and plain text in every description (docstrings' reST markup stripped), whichever module
     added the command."""
     for name, parser in commands.items():
         parser.formatter_class = _HelpFormatter
+        if name in _WORKING:
+            parser.add_argument(
+                "--threads",
+                default=None,
+                metavar="N",
+                help=f"BLAS threads of every step and solve (default: ${ENV}, else 1 up to "
+                f"{SINGLE_THREAD_MAX_DOFS} free DOFs and the BLAS default above); sweep "
+                "workers on this machine inherit it",
+            )
         kinds = {attr: kind for attr, _, kind in OUTPUTS.get(name, [])}
         for action in parser._actions:
             if action.dest in kinds and action.option_strings:
@@ -133,4 +150,14 @@ def main(argv: list[str] | None = None) -> int:
         # answered with the subcommand's usage (its options), not the top-level one
         sub = parser.commands.get(args.command, parser)
         sub.error(f"unrecognized arguments: {' '.join(extra)}")
+    try:  # the thread setting is checked before any work, like the scene
+        if getattr(args, "threads", None) is not None:
+            # through the environment: every run of the command, and the sweep's worker
+            # processes on this machine, read it (femld.threads)
+            os.environ[ENV] = str(parse_threads(args.threads, "--threads"))
+        elif os.environ.get(ENV, "").strip():
+            parse_threads(os.environ[ENV])
+    except SceneError as e:
+        print(f"femld: {e}", file=sys.stderr)
+        return 2
     return run_command(args.fn, args)

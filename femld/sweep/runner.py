@@ -26,6 +26,7 @@ import math
 import os
 import sys
 import time
+from contextlib import contextmanager
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -34,6 +35,7 @@ import numpy as np
 
 from .._version import __version__
 from ..errors import SceneError
+from ..threads import ENV
 from .backends import Backend, make_backend
 from .spec import Point, Sweep, TaskPlan, load_spec, plan_tasks
 
@@ -140,6 +142,23 @@ def _member_averages(res, burn_in: float) -> tuple[dict, dict, dict]:
     return members, n_samples, batch_sem
 
 
+@contextmanager
+def _thread_setting(threads: str | None):
+    """``FEMLD_THREADS`` set to the sweep's ``threads`` for the task (restored after)."""
+    if threads is None:
+        yield
+        return
+    old = os.environ.get(ENV)
+    os.environ[ENV] = str(threads)
+    try:
+        yield
+    finally:
+        if old is None:
+            del os.environ[ENV]
+        else:
+            os.environ[ENV] = old
+
+
 def run_task(task: dict[str, Any]) -> dict[str, Any]:
     """Run replicas ``first .. first + count - 1`` of one point; pure (same input, same output).
 
@@ -173,10 +192,11 @@ def run_task(task: dict[str, Any]) -> dict[str, Any]:
         "error": None,
     }
     try:
-        try:
-            results = [_simulate(scene, model, integ, seqs, width)]
-        except _Unfoldable:
-            results = [_simulate(scene, model, integ, [s], width) for s in seqs]
+        with _thread_setting(task.get("threads")):
+            try:
+                results = [_simulate(scene, model, integ, seqs, width)]
+            except _Unfoldable:
+                results = [_simulate(scene, model, integ, [s], width) for s in seqs]
     except NonFiniteError as e:
         out.update(members={}, n_samples={}, batch_sem={}, steps=int(e.result.summary["steps"]))
         out.update(error=str(e), wall_s=time.perf_counter() - t0)
@@ -510,6 +530,9 @@ def run_sweep(
                 "first": t.first,
                 "count": t.count,
                 "index": p.index,
+                # the one thread policy travels with the task: a Dask worker on another
+                # machine does not see this process's environment (femld.threads)
+                "threads": os.environ.get(ENV, "").strip() or None,
             }
             payloads.append((t.key, payload))
     by_index = {p.index: p for p in sw.points}
