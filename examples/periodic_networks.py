@@ -72,7 +72,7 @@ def sheared_cell(out: Path, gamma: float = 0.1, seed: int = 3) -> None:
     axs[0].set_title(rf"unwrapped, relaxed at $\gamma$ = {gamma} (grey: reference)", fontsize=9)
     draw_network(m, axs[1], x=x, wrap=True)
     axs[1].set_title(
-        "folded into the Lees-Edwards cell (a filament leaving one side re-enters opposite)",
+        "folded into the Lees-Edwards cell (wrapped across its sides)",
         fontsize=9,
     )
     for ax in axs:

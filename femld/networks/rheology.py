@@ -169,8 +169,9 @@ class ModuliTable:
 
     def plot(self, path: str | Path, title: str = "") -> Path:
         """Log-log G', G'' against omega, with the error bars the table has and what they are
-        in the title; the exact zero-temperature spectrum (where ``info`` has it) on top of the
-        points.  A symmetric-log axis where any value is <= 0 (a noisy thermal point), so that
+        in the title; the exact zero-temperature spectrum (where ``info`` has it) under the
+        points (Green-Kubo drawn 7 % right of oscillatory where both are there).  A symmetric-log
+        axis where any value is <= 0 (a noisy thermal point), so that
         no point is dropped."""
         import matplotlib
 
@@ -180,6 +181,9 @@ class ModuliTable:
         fig, ax = plt.subplots(figsize=(6.4, 4.6))
         exact = self.info.get("exact_zero_temperature")
         styles = {"oscillatory": ("o", "-"), "green-kubo": ("s", "--")}
+        # with both methods at the same frequencies, Green-Kubo is drawn 7 % to the right so
+        # that neither hides the other (the table keeps the true omega)
+        shift = {"green-kubo": 1.07} if len(set(self.method)) > 1 else {}
         values = np.array(self.G_storage + self.G_loss, float)
         gk = self.info.get("green_kubo", {})
         unresolved = ", unresolved: see the warnings" if gk.get("resolved") is False else ""
@@ -194,7 +198,7 @@ class ModuliTable:
                 y = np.array([r[key] for r in rows])
                 e = np.array([r[sem] for r in rows])
                 ax.errorbar(
-                    w,
+                    w * shift.get(meth, 1.0),
                     y,
                     yerr=e if np.any(e > 0) else None,
                     marker=mk,
@@ -212,7 +216,7 @@ class ModuliTable:
                     color="k",
                     lw=0.9,
                     ls=ls,
-                    zorder=4,
+                    zorder=1,  # under the points, which carry no line of their own here
                     label=f"{name} exact (T = 0, linear spectrum)",
                 )
                 values = np.append(values, exact[key])
@@ -226,6 +230,8 @@ class ModuliTable:
             lin = max(float(small.min()) if len(small) else big, 1e-3 * big)
             ax.set_yscale("symlog", linthresh=lin)
             notes.append(f"symmetric-log axis (linear within +/-{lin:.2g}): some values <= 0")
+        if shift:
+            notes.append("green-kubo drawn 7 % right")
         sems = np.array(self.G_storage_sem + self.G_loss_sem, float)
         B = self.info.get("ensemble", self.info.get("green_kubo", {}).get("ensemble"))
         if not np.any(sems > 0):
