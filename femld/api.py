@@ -25,10 +25,14 @@ __all__ = [
 ]
 
 
-def build_integrator(model, spec: IntegratorSpec):
-    """Instantiate the integrator named by ``spec`` for ``model`` (checks its stability)."""
+def build_integrator(model, spec: IntegratorSpec, solver=None):
+    """Instantiate the integrator named by ``spec`` for ``model`` (checks its stability);
+    ``solver`` (a scene's :class:`~femld.scene.SolverSpec`) sets its linear-solver backend."""
     cls = registry.integrators.get(spec.type)
-    return cls.from_spec(model, spec)
+    integ = cls.from_spec(model, spec)
+    if solver is not None:
+        integ.set_linear_solver(solver.backend)
+    return integ
 
 
 def _require(scene: Scene, what: str, model=None):
@@ -117,7 +121,7 @@ def build_simulation(
 
     model = scene.compile() if model is None else model
     if integrator is None:
-        integrator = build_integrator(model, _require(scene, "integrator", model))
+        integrator = build_integrator(model, _require(scene, "integrator", model), scene.solver)
     run = _require(scene, "run") if run is None else run
     observe = scene.observe if observe is None else observe
     return Simulation(
@@ -250,8 +254,16 @@ def _validate_lines(scene: Scene, model, say) -> list[str]:
                 )
     if scene.integrator is not None:
         say(f"setting up integrator {scene.integrator.type} (a pilot of its proposal, if any)")
-        integ = build_integrator(model, scene.integrator)
+        integ = build_integrator(model, scene.integrator, scene.solver)
         lines += integ.describe()
+        if integ.sparse_factorisations():
+            from .linalg import pardiso_available, resolve_backend
+
+            have = "installed" if pardiso_available() else "not installed: pip install femld[mkl]"
+            lines.append(
+                f"linear solver: {resolve_backend(integ.linear_solver, model.n_red)} "
+                f"(solver.backend = {integ.linear_solver}; PARDISO {have})"
+            )
         if scene.run is not None:
             from .resources import available_memory, check_run_memory, fmt_bytes
             from .simulation import check_run_length, time_scale_warnings

@@ -78,3 +78,115 @@ def sparse_lu(A) -> spla.SuperLU:
 def sparse_solve(A, b: np.ndarray) -> np.ndarray:
     """``A^-1 b`` through :func:`sparse_lu` (``b`` of shape (n,) or (n, k))."""
     return sparse_lu(A).solve(np.asarray(b))
+
+
+# -- backends -------------------------------------------------------------------------------------
+#: the factorisation backends: ``sparse-lu`` (SuperLU through :func:`sparse_lu`, always there)
+#: and ``pardiso`` (Intel MKL PARDISO through the ``pypardiso`` package, the extra
+#: ``femld[mkl]``).  On the 23 382-DOF 3D network of ``benchmarks/bench_periodic.py`` (5035
+#: elements, ``C + dt K_t``, one thread) SuperLU took 104 ms per factorisation and PARDISO 70 ms
+#: with its analysis, 31 ms for the numeric refactorisation alone, which a run with one
+#: sparsity pattern needs after its first step.
+BACKENDS = ("auto", "sparse-lu", "pardiso")
+#: ``auto`` uses PARDISO, where installed, from this many unknowns on (below, SuperLU's
+#: set-up is the cheaper)
+PARDISO_MIN = 2000
+
+
+def pardiso_available() -> bool:
+    """True when ``pypardiso`` and its MKL library load."""
+    try:
+        import pypardiso  # noqa: F401
+    except (ImportError, OSError):
+        return False
+    return True
+
+
+def resolve_backend(backend: str, n: int) -> str:
+    """The backend ``backend`` names for a system of ``n`` unknowns: ``auto`` is ``pardiso``
+    where it is installed and ``n >= PARDISO_MIN``, else ``sparse-lu``.  Raises ValueError
+    for an unknown name or ``pardiso`` where it is not installed."""
+    if backend not in BACKENDS:
+        raise ValueError(f"solver backend {backend!r}: use one of {', '.join(BACKENDS)}")
+    if backend == "auto":
+        return "pardiso" if n >= PARDISO_MIN and pardiso_available() else "sparse-lu"
+    if backend == "pardiso" and not pardiso_available():
+        raise ValueError(
+            "solver backend 'pardiso' needs the pypardiso package and Intel MKL: "
+            "`pip install femld[mkl]` (about 1 GB), or use backend: auto (SuperLU without it)"
+        )
+    return backend
+
+
+class PatternSolver:
+    """Factorisations of a sequence of matrices that share one sparsity pattern (``C + W K_t``
+    over a run, for every member and step): the backend's symbolic analysis (ordering, elimination
+    tree) is done for the first and kept, later matrices get the numeric factorisation only.
+
+    ``factor(A)`` returns an object with ``solve(b)``, valid until the next ``factor``.  With
+    ``sparse-lu`` every call is :func:`sparse_lu` (SuperLU keeps no analysis between
+    factorisations; reusing its ordering saved 1-2 % there).  With ``pardiso`` the first matrix,
+    or one whose pattern differs, runs PARDISO's phase 12 (analysis and factorisation), the
+    others phase 22; each factor is checked on a fixed right-hand side like the symmetric-mode
+    SuperLU factors (normwise backward error <= :data:`BACKWARD_TOL`, with PARDISO's two
+    steps of iterative refinement), and a failed one is replaced by :func:`sparse_lu`.
+    """
+
+    def __init__(self, backend: str = "auto"):
+        self.requested = backend
+        self._solver = None
+        self._pattern = None
+        self.backend: str | None = None
+        #: factorisations by phase: ``analysed`` (with the symbolic analysis), ``numeric``
+        self.counts = {"analysed": 0, "numeric": 0, "fallback": 0}
+
+    def factor(self, A):
+        A = sp.csr_matrix(A)
+        if self.backend is None:
+            self.backend = resolve_backend(self.requested, A.shape[0])
+        if self.backend == "sparse-lu":
+            self.counts["numeric"] += 1
+            return sparse_lu(A.tocsc())
+        return self._pardiso(A)
+
+    def _pardiso(self, A: sp.csr_matrix):
+        import pypardiso
+
+        A.sort_indices()
+        same = (
+            self._pattern is not None
+            and self._pattern[0].shape == A.indptr.shape
+            and self._pattern[1].shape == A.indices.shape
+            and np.array_equal(self._pattern[0], A.indptr)
+            and np.array_equal(self._pattern[1], A.indices)
+        )
+        if self._solver is None:
+            self._solver = pypardiso.PyPardisoSolver(mtype=11)  # real, structurally symmetric
+        s = self._solver
+        zero = np.zeros((A.shape[0], 1))
+        if same:
+            s.set_phase(22)  # numeric factorisation with the kept analysis
+            s._call_pardiso(A, zero)
+            s.factorized_A = A.copy()
+            self.counts["numeric"] += 1
+        else:
+            s.factorize(A)  # phase 12: analysis and numeric factorisation
+            self._pattern = (A.indptr.copy(), A.indices.copy())
+            self.counts["analysed"] += 1
+        fac = _PardisoFactor(s, A)
+        if _backward_error(A.tocsc(), fac) > BACKWARD_TOL:
+            self.counts["fallback"] += 1
+            return sparse_lu(A.tocsc())
+        return fac
+
+
+class _PardisoFactor:
+    """``solve(b)`` with a factorised PARDISO handle (phase 33)."""
+
+    def __init__(self, solver, A: sp.csr_matrix):
+        self._s, self._A = solver, A
+
+    def solve(self, b: np.ndarray) -> np.ndarray:
+        b = np.asarray(b, float)
+        x = self._s.solve(self._A, b)
+        return x.reshape(b.shape)

@@ -61,6 +61,7 @@ __all__ = [
     "RunSpec",
     "ObservableSpec",
     "RecordSpec",
+    "SolverSpec",
     "Scene",
     "SceneError",
 ]
@@ -635,14 +636,31 @@ class RecordSpec(_Frozen):
     every: PositiveInt | None = None
 
 
+class SolverSpec(_Frozen):
+    """The sparse linear-solver backend of the factorisations a step makes:
+    ``solver: {backend: auto}``.
+
+    ``auto`` (default): Intel MKL PARDISO where the extra ``femld[mkl]`` is installed and the
+    system has at least :data:`femld.linalg.PARDISO_MIN` unknowns, SuperLU otherwise;
+    ``sparse-lu``: SuperLU always; ``pardiso``: PARDISO (refused where it is not installed).
+    PARDISO analyses the run's one sparsity pattern once and refactorises numerically after
+    (31 ms against SuperLU's 104 ms on a 23 382-DOF network); results agree to the
+    factorisations' rounding, not bitwise, between backends.
+    """
+
+    backend: Literal["auto", "sparse-lu", "pardiso"] = "auto"
+
+
 class Scene(_Frozen):
-    """A complete simulation request: model, integrator, run, observables and recording."""
+    """A complete simulation request: model, integrator, run, observables, recording and the
+    linear-solver backend."""
 
     model: ModelSpec
     integrator: IntegratorSpec | None = None
     run: RunSpec | None = None
     observe: list[ObservableSpec] = Field(default_factory=lambda: [])
     record: RecordSpec | None = None
+    solver: SolverSpec | None = None
 
     @field_validator("observe", mode="before")
     @classmethod

@@ -91,6 +91,9 @@ class Integrator(ABC):
     #: True when the integrator can follow a time-dependent imposed strain
     #: (:meth:`rebind`, driven by a :mod:`femld.protocols` protocol)
     driven_strain: ClassVar[bool] = False
+    #: True when the step's sparse factorisations go through a
+    #: :class:`femld.linalg.PatternSolver`, whose backend the scene's ``solver`` section sets
+    uses_linear_solver: ClassVar[bool] = False
 
     def __init__(self, model, dt: float, **options: Any):
         self.check_options(options)
@@ -99,6 +102,41 @@ class Integrator(ABC):
         self.model = model
         self.dt = float(dt)
         self.options = options
+        #: the linear-solver backend (``solver.backend`` of the scene; :meth:`set_linear_solver`)
+        self.linear_solver = "auto"
+        self._pattern_solver = None
+
+    def sparse_factorisations(self) -> bool:
+        """True when the steps factorise sparse matrices through :meth:`pattern_solver` (False
+        for dense paths and for integrators that do not use the backends)."""
+        return False
+
+    def pattern_solver(self):
+        """The :class:`femld.linalg.PatternSolver` of the steps' factorisations (made once)."""
+        if self._pattern_solver is None:
+            from ..linalg import PatternSolver
+
+            self._pattern_solver = PatternSolver(self.linear_solver)
+        return self._pattern_solver
+
+    def set_linear_solver(self, backend: str) -> None:
+        """Use the backend ``backend`` (``auto``, ``sparse-lu``, ``pardiso``) for the step's
+        sparse factorisations; refused, before any work, where it is not installed or where
+        this integrator does not factorise through the backends (a setting without effect)."""
+        from ..linalg import resolve_backend
+
+        if backend != "auto" and not self.uses_linear_solver:
+            raise ModelError(
+                f"solver.backend = {backend!r}: the {self.name!r} integrator does not "
+                "factorise through the solver backends (its factorisations are SuperLU's); "
+                "drop the solver section or use backend: auto"
+            )
+        try:
+            resolve_backend(backend, self.model.n_red)
+        except ValueError as e:
+            raise ModelError(f"solver.backend: {e}") from None
+        self.linear_solver = backend
+        self._pattern_solver = None
 
     @classmethod
     def check_options(cls, options) -> None:

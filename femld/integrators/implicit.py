@@ -76,7 +76,7 @@ import scipy.sparse as sp
 
 from .. import registry
 from ..errors import ConvergenceError, ModelError
-from ..linalg import sparse_lu, sparse_solve
+from ..linalg import sparse_lu
 from ..noise import element_factor_generator, noise_generator
 from .base import Integrator, State, advance_linear_chain
 
@@ -99,6 +99,7 @@ class Implicit(Integrator):
         "solve",
     )
     DENSE_MAX: ClassVar[int] = 400
+    uses_linear_solver: ClassVar[bool] = True
     BLOCK_FLOATS: ClassVar[int] = 2_000_000
     driven_strain: ClassVar[bool] = True
 
@@ -112,6 +113,11 @@ class Implicit(Integrator):
             and bath.noise == "consistent"
             and (self.theta == 0.5 or self.stationary == "exact")
         )
+
+    def sparse_factorisations(self) -> bool:
+        """The nonlinear sparse path factorises ``C + W K_t`` per member and step (or per
+        shared tangent) through :meth:`pattern_solver`."""
+        return not self.model.linear and not self.dense
 
     def per_member_tangents(self) -> bool:
         return not self.model.linear and self.dense and not self.shared
@@ -408,7 +414,7 @@ class Implicit(Integrator):
             self._shared_lu = ("dense", sla.lu_factor(A))
         else:
             Kb = self._ta.sparse(qm)[0]
-            self._shared_lu = ("sparse", sparse_lu(self._C + sp.diags(w) @ Kb))
+            self._shared_lu = ("sparse", self.pattern_solver().factor(self._C + sp.diags(w) @ Kb))
         self._shared_step = step
 
     def _solve_shared(self, rhs: np.ndarray) -> np.ndarray:
@@ -467,10 +473,10 @@ class Implicit(Integrator):
                 A = self._C + w[:, None] * self._ta.dense(q)
                 dq = np.linalg.solve(A, rhs[..., None])[..., 0]
             else:
-                Ws = sp.diags(w)
+                Ws, ps = sp.diags(w), self.pattern_solver()
                 dq = np.stack(
                     [
-                        sparse_solve(self._C + Ws @ Kb, rhs[b])
+                        ps.factor(self._C + Ws @ Kb).solve(rhs[b])
                         for b, Kb in enumerate(self._ta.sparse(q))
                     ]
                 )
@@ -519,7 +525,7 @@ class Implicit(Integrator):
         for b, Kb in zip(todo, self._ta.sparse(q[todo]), strict=True):
             if shift[b] > 0:
                 Kb = Kb + shift[b] * sp.eye(Kb.shape[0], format="csc")
-            out.append(-sparse_solve(self._C + Ws @ Kb, G[b]))
+            out.append(-self.pattern_solver().factor(self._C + Ws @ Kb).solve(G[b]))
         return np.stack(out)
 
     def _newton(self, q0: np.ndarray, r: np.ndarray, rhs: np.ndarray, step: int) -> np.ndarray:

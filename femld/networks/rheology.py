@@ -514,7 +514,7 @@ def oscillatory_moduli(
     seed = 0 if run is None else int(run.seed)
     model = scene.compile()  # immutable: the strain of each step lives in the run's state
     _check_model(model)
-    build_integrator(model, spec)  # its options are checked before any work
+    build_integrator(model, spec, scene.solver)  # its options are checked before any work
     stress, V, unit = stress_observable(model)
     kept = _done_points(done, omegas)
     table = ModuliTable()
@@ -704,7 +704,7 @@ class _Drive:
                 self.scene,
                 self.model,
                 self.reporters(k, w, sign) if self.reporters is not None else (),
-                integrator=build_integrator(self.model, spec),
+                integrator=build_integrator(self.model, spec, self.scene.solver),
                 run=run_w,
                 observe=[],
                 start=q0,
@@ -816,7 +816,9 @@ def _burn_in(scene, model, spec: IntegratorSpec, st: State, T: float, n: int, w:
     sim = build_simulation(
         scene,
         model,
-        integrator=build_integrator(model, IntegratorSpec(type="implicit", dt=T / n, **opts)),
+        integrator=build_integrator(
+            model, IntegratorSpec(type="implicit", dt=T / n, **opts), scene.solver
+        ),
         run=RunSpec(t_end=T, ensemble=st.q.shape[0], sample_every=n),
         observe=[],
         start=st.q,
@@ -872,6 +874,17 @@ def _autocorrelation(s: np.ndarray) -> np.ndarray:
     return np.fft.irfft(F * np.conj(F), n=nfft, axis=0)[:n] / (n - np.arange(n))[:, None]
 
 
+def _gk_spec(scene: Scene, integrator: str | None, theta: float | None) -> IntegratorSpec:
+    """The scene's integrator, or ``integrator`` (by name) at its step, with ``theta``."""
+    spec = _integrator_spec(scene, "Green-Kubo")
+    if integrator is None and theta is None:
+        return spec
+    opts = spec.options if integrator in (None, spec.type) else {}
+    if theta is not None:
+        opts = {**opts, "theta": float(theta)}
+    return IntegratorSpec(type=integrator or spec.type, dt=spec.dt, **opts)
+
+
 def _check_gk_model(model: Model) -> None:
     """Refuse a model Green-Kubo does not apply to (before any work)."""
     _check_model(model)
@@ -906,12 +919,7 @@ def green_kubo_moduli(
     correlation is integrated up to ``t_max`` (default a quarter of the run).  The dynamics
     are the scene's integrator, or ``integrator`` (by name) at the scene's step; ``theta``
     sets its theta."""
-    spec = _integrator_spec(scene, "Green-Kubo")
-    if integrator is not None or theta is not None:
-        opts = spec.options if integrator in (None, spec.type) else {}
-        if theta is not None:
-            opts = {**opts, "theta": float(theta)}
-        spec = IntegratorSpec(type=integrator or spec.type, dt=spec.dt, **opts)
+    spec = _gk_spec(scene, integrator, theta)
     model = scene.compile()
     _check_gk_model(model)
     run = scene.run
@@ -966,7 +974,7 @@ def green_kubo_moduli(
         scene,
         model,
         reps,
-        integrator=build_integrator(model, spec),
+        integrator=build_integrator(model, spec, scene.solver),
         run=RunSpec(t_end=n_samp * every * dt, ensemble=B, seed=seed, sample_every=every),
         observe=[],
         start=q0,

@@ -312,7 +312,7 @@ def _thermal_level(scene, model, i, q_eq, start, refine, progress, extra=()):
     level_run = run.model_copy(
         update={"seed": run.seed + i, "sample_every": run.sample_every * factor, "start": start}
     )
-    integ = build_integrator(model, ispec)
+    integ = build_integrator(model, ispec, scene.solver)
     mean = _MeanDisplacement(level_run.sample_every, run.burn_in)
     # run.start: equilibrium's draw, but about the sweep's continuation equilibrium: the
     # Simulation's own Newton solve from the affine start fails at large strain

@@ -142,6 +142,21 @@ def _member_averages(res, burn_in: float) -> tuple[dict, dict, dict]:
     return members, n_samples, batch_sem
 
 
+def _payload(p: Point, t: TaskPlan) -> dict[str, Any]:
+    """What a worker needs for task ``t`` of point ``p`` (:func:`run_task`)."""
+    return {
+        "scene": p.scene,
+        "seed": p.seed,
+        "replicas": p.replicas,
+        "first": t.first,
+        "count": t.count,
+        "index": p.index,
+        # the one thread policy travels with the task: a Dask worker on another machine does
+        # not see this process's environment (femld.threads)
+        "threads": os.environ.get(ENV, "").strip() or None,
+    }
+
+
 @contextmanager
 def _thread_setting(threads: str | None):
     """``FEMLD_THREADS`` set to the sweep's ``threads`` for the task (restored after)."""
@@ -177,7 +192,7 @@ def run_task(task: dict[str, Any]) -> dict[str, Any]:
     try:
         scene = Scene.model_validate(task["scene"])
         model = scene.compile()
-        integ = build_integrator(model, scene.integrator)
+        integ = build_integrator(model, scene.integrator, scene.solver)
     except (SceneError, ValueError) as e:
         return {"index": task["index"], "first": task["first"], "fatal": str(e)}
     first, count, width = int(task["first"]), int(task["count"]), int(scene.run.ensemble)
@@ -296,7 +311,7 @@ def _preflight(points: list[Point]) -> None:
         seen.add(key)
         try:
             scene = Scene.model_validate(p.scene)
-            build_integrator(scene.compile(), scene.integrator)
+            build_integrator(scene.compile(), scene.integrator, scene.solver)
         except (SceneError, ValueError) as e:
             raise SceneError(f"sweep point {p.index} ({_describe(p)}): {e}") from None
 
@@ -523,18 +538,7 @@ def run_sweep(
                 if d is not None and d.get("fingerprint") == p.fingerprint:
                     done_tasks[t.key] = d
                     continue
-            payload = {
-                "scene": p.scene,
-                "seed": p.seed,
-                "replicas": p.replicas,
-                "first": t.first,
-                "count": t.count,
-                "index": p.index,
-                # the one thread policy travels with the task: a Dask worker on another
-                # machine does not see this process's environment (femld.threads)
-                "threads": os.environ.get(ENV, "").strip() or None,
-            }
-            payloads.append((t.key, payload))
+            payloads.append((t.key, _payload(p, t)))
     by_index = {p.index: p for p in sw.points}
     parts: dict[int, dict[str, dict]] = {i: {} for i in plans}
     for key, d in done_tasks.items():
