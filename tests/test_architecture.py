@@ -180,7 +180,7 @@ LONG_FUNCTIONS = {
     ("networks/mikado.py", "mikado"): "the box generator: keyword validation with one message "
     "per option, then the lines-to-spec pipeline",
     ("networks/draw.py", "draw_network"): "one figure: network, supports, plate, legend",
-    ("networks/random3d.py", "draw_network_3d"): "one figure: projected network and legend",
+    ("networks/draw.py", "draw_network_3d"): "one figure: projected network and legend",
     ("networks/random3d.py", "_network"): "the 3D lines-to-spec pipeline (contacts, graph, "
     "prune, spec)",
     ("networks/random3d.py", "random_network_3d"): "keyword validation with one message per "

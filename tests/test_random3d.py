@@ -314,15 +314,15 @@ def test_stats_of_a_generated_network_are_consistent(welded):
 # -- drawing and speed -------------------------------------------------------------------------
 @pytest.mark.parametrize("kind", ["rigid", "spring"])
 def test_drawing_layout_numbers_nodes_as_the_model(kind, welded, sprung):
-    from femld.networks.random3d import _canonical_node_positions, _layout
+    from femld.networks.draw import _layout
 
     spec = (welded if kind == "rigid" else sprung)[0]
     m = Model.from_spec(spec)
-    Xs, nodes, n_nodes = _layout(spec)
+    Xs, nodes, n_nodes, Xn = _layout(spec)
     assert n_nodes == len(m.X)
     for v, fm in zip(nodes, m.filaments, strict=True):
         assert np.array_equal(v, fm.nodes)
-    np.testing.assert_array_equal(_canonical_node_positions(Xs, nodes, n_nodes), m.X)
+    np.testing.assert_array_equal(Xn, m.X)
 
 
 def test_draw_network_3d(tmp_path, welded, sprung):

@@ -16,14 +16,13 @@ paper's network and run settings in :mod:`femld.networks.paper`.
 """
 
 from .closed import closed_filament, closed_filament_states, stored_fraction
-from .draw import draw_network, node_layout
+from .draw import draw_network, draw_network_3d, node_layout
 from .lattice import triangular_lattice, triangular_lattice_modulus
 from .mikado import NetworkStats, from_lines, mikado, network_stats
 from .paper import paper_network, paper_scene
 from .random3d import (
     Generation3D,
     NetworkStats3D,
-    draw_network_3d,
     from_lines_3d,
     network_stats_3d,
     random_network_3d,

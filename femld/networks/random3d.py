@@ -11,7 +11,7 @@ pipeline on user-given straight filaments.  The result is an ordinary periodic
 unwrapped), so it can be saved with ``Scene(model=spec).to_yaml()`` and compiled with
 :meth:`femld.model.Model.from_spec`; :func:`femld.networks.periodic.periodic_modulus` gives its
 linear shear modulus.  :func:`network_stats_3d` summarises a network and
-:func:`draw_network_3d` draws one.
+:func:`femld.networks.draw.draw_network_3d` draws one.
 
 Units
 -----
@@ -102,7 +102,6 @@ from typing import Any
 
 import numpy as np
 
-from ..compile import mesh_nodes
 from ..scene import (
     Filament,
     Material,
@@ -120,7 +119,6 @@ __all__ = [
     "Generation3D",
     "network_stats_3d",
     "NetworkStats3D",
-    "draw_network_3d",
     "closest_points",
 ]
 
@@ -545,157 +543,6 @@ def network_stats_3d(spec: ModelSpec) -> NetworkStats3D:
     )
 
 
-def draw_network_3d(
-    spec: Any,
-    ax=None,
-    displacement: np.ndarray | None = None,
-    *,
-    scale: float = 1.0,
-    wrap: bool = True,
-    show_cell: bool = True,
-    show_crosslinks: bool = True,
-    show_reference: bool | None = None,
-    color: Any = "C0",
-    linewidth: float = 0.8,
-    crosslink_size: float = 4.0,
-    crosslink_color: Any = "k",
-    spring_color: Any = "C3",
-):
-    """Draw a 3D network on matplotlib 3D axes: filaments as lines, crosslinks as dots, the
-    periodic cell as a wireframe box.
-
-    Parameters
-    ----------
-    spec : ModelSpec or Model
-        The network (a compiled :class:`~femld.model.Model` is drawn from its spec).
-    ax : mpl_toolkits.mplot3d.Axes3D, optional
-        Where to draw; default a new figure with 3D axes.
-    displacement : ndarray, optional
-        Node displacements [length] in the compiled model's node numbering: shape
-        ``(n_nodes, k >= 3)`` (e.g. ``model.full(q).reshape(-1, model.node_dofs)``) or the
-        flat full DOF vector.  In a periodic cell with strain ``gamma`` the Lees--Edwards
-        offset of nodes seen through an image is added, so that the filaments stay whole.
-    scale : float
-        Magnification of the displacement for drawing.
-    wrap : bool
-        Cut the (unwrapped) filaments at the cell faces and fold the pieces back into the
-        cell (by the image of the reference piece); ``False`` draws them unwrapped.
-    show_cell, show_crosslinks : bool
-        Draw the cell wireframe; mark crosslinked nodes (welds black, springs red with a
-        line between the two ends).
-    show_reference : bool, optional
-        Also draw the undeformed network in light grey; default: when a displacement is given.
-    color, linewidth, crosslink_size, crosslink_color, spring_color
-        Style.
-
-    Returns
-    -------
-    mpl_toolkits.mplot3d.Axes3D
-    """
-    if hasattr(spec, "spec") and hasattr(spec, "X"):  # a compiled Model
-        spec = spec.spec
-    pc = spec.periodic
-    if pc is not None:
-        lo = np.asarray(pc.origin_point, float)
-        size = np.asarray(pc.lengths, float)
-    else:
-        pts = np.concatenate([np.asarray(f.points, float) for f in spec.filaments])
-        lo, size = pts.min(axis=0), np.ptp(pts, axis=0)
-    gamma = float(pc.gamma) if pc is not None else 0.0
-    Xs, nodes, n_nodes = _layout(spec)
-    if ax is None:
-        import matplotlib.pyplot as plt
-
-        fig = plt.figure()
-        ax = fig.add_subplot(projection="3d")
-    from mpl_toolkits.mplot3d.art3d import Line3DCollection
-
-    disp = [np.zeros_like(x) for x in Xs]
-    if displacement is not None:
-        u = np.asarray(displacement, float)
-        if u.ndim == 1:
-            if u.size % n_nodes:
-                raise ValueError(
-                    f"displacement has {u.size} entries, not a multiple of the {n_nodes} nodes"
-                )
-            u = u.reshape(n_nodes, -1)
-        if u.shape[0] != n_nodes or u.shape[1] < 3:
-            raise ValueError(f"displacement has shape {u.shape}; need (n_nodes = {n_nodes}, >= 3)")
-        Xn = _canonical_node_positions(Xs, nodes, n_nodes)
-        for k, (x, v) in enumerate(zip(Xs, nodes, strict=True)):
-            d = u[v, :3].copy()
-            # Lees-Edwards: a node seen through the image n_y cells up moves gamma n_y Ly more
-            d[:, 0] += gamma * (x[:, 1] - Xn[v, 1])
-            disp[k] = scale * d
-    if show_reference is None:
-        show_reference = displacement is not None
-    shift_x = scale * gamma if displacement is not None else 0.0
-
-    def pieces(cur, ref):
-        if not wrap or pc is None:
-            return [cur]
-        return _fold(cur, ref, lo, size, shift_x)
-
-    if show_reference:
-        segs = [p for x in Xs for p in pieces(x, x)]
-        ax.add_collection3d(Line3DCollection(segs, colors="0.8", linewidths=linewidth))
-    segs = [p for x, d in zip(Xs, disp, strict=True) for p in pieces(x + d, x)]
-    ax.add_collection3d(Line3DCollection(segs, colors=color, linewidths=linewidth))
-    if show_crosslinks and spec.crosslinks:
-        by_id = {f.id: k for k, f in enumerate(spec.filaments)}
-
-        def point(fid, at):
-            kk = by_id[fid]
-            j = _index(at, len(Xs[kk]))
-            return Xs[kk][j], Xs[kk][j] + disp[kk][j]
-
-        weld, spring_ends, spring_lines = [], [], []
-        for c in spec.crosslinks:
-            ref, cur = point(*c.nodes[0])
-            if c.type == "rigid":
-                weld.append(_fold_point(cur, ref, lo, size, shift_x) if wrap and pc else cur)
-            else:
-                ref2, cur2 = point(*c.nodes[1])
-                if pc is not None:  # the nearest image of the second end (as the model)
-                    n = np.rint((ref2 - ref) / size)
-                    ref2, cur2 = ref2 - n * size, cur2 - n * size
-                    cur2[0] -= shift_x * n[1] * size[1]
-                if wrap and pc is not None:
-                    sh = _fold_shift(ref, lo, size, shift_x)
-                    cur, cur2 = cur + sh, cur2 + sh
-                spring_ends += [cur, cur2]
-                spring_lines.append([cur, cur2])
-        if weld:
-            w = np.asarray(weld)
-            ax.scatter(
-                w[:, 0], w[:, 1], w[:, 2], s=crosslink_size, c=crosslink_color, depthshade=False
-            )
-        if spring_lines:
-            ax.add_collection3d(
-                Line3DCollection(spring_lines, colors=spring_color, linewidths=1.5 * linewidth)
-            )
-            e = np.asarray(spring_ends)
-            ax.scatter(
-                e[:, 0], e[:, 1], e[:, 2], s=crosslink_size, c=spring_color, depthshade=False
-            )
-    if show_cell:
-        _draw_box(ax, lo, size)
-    ax.set_xlim(lo[0], lo[0] + size[0])
-    ax.set_ylim(lo[1], lo[1] + size[1])
-    ax.set_zlim(lo[2], lo[2] + size[2])
-    if not wrap:
-        allp = np.concatenate([x + d for x, d in zip(Xs, disp, strict=True)])
-        ax.set_xlim(allp[:, 0].min(), allp[:, 0].max())
-        ax.set_ylim(allp[:, 1].min(), allp[:, 1].max())
-        ax.set_zlim(allp[:, 2].min(), allp[:, 2].max())
-    ax.set_box_aspect(tuple(size) if wrap else tuple(np.ptp(np.concatenate(Xs), axis=0)))
-    # the spec's length unit (the generators' L: the filament length scale)
-    ax.set_xlabel("x [L]")
-    ax.set_ylabel("y [L]")
-    ax.set_zlabel("z [L]")
-    return ax
-
-
 # -- pipeline -------------------------------------------------------------------------------------
 def _check_positive(name: str, v: float) -> None:
     if not (v > 0 and math.isfinite(v)):
@@ -1097,109 +944,3 @@ def _n_merged(n: int, rows, cols) -> int:
 
     g = sp.coo_matrix((np.ones(len(rows)), (rows, cols)), shape=(n, n))
     return n - connected_components(g, directed=False)[0]
-
-
-# -- drawing helpers ------------------------------------------------------------------------------
-def _index(at, n: int) -> int:
-    return 0 if at == "start" else n - 1 if at == "end" else int(at)
-
-
-def _layout(spec: ModelSpec):
-    """Unwrapped mesh nodes of every filament, their node indices in the compiled model and the
-    number of model nodes (welds by rigid crosslinks only, numbered as the model does)."""
-    Xs = [mesh_nodes(f) for f in spec.filaments]
-    counts = [len(x) for x in Xs]
-    offset = np.concatenate([[0], np.cumsum(counts)])
-    by_id = {f.id: k for k, f in enumerate(spec.filaments)}
-    rows, cols = [], []
-    for c in spec.crosslinks:
-        if c.type != "rigid":
-            continue
-        ids = [int(offset[by_id[f]] + _index(at, counts[by_id[f]])) for f, at in c.nodes]
-        rows += ids[1:]
-        cols += ids[:-1]
-    n = int(offset[-1])
-    import scipy.sparse as sp
-    from scipy.sparse.csgraph import connected_components
-
-    g = sp.coo_matrix((np.ones(len(rows)), (rows, cols)), shape=(n, n))
-    _, lab = connected_components(g, directed=False)
-    # the model keeps the lowest-numbered node of each welded group, in increasing order
-    first = np.full(lab.max() + 1, n)
-    np.minimum.at(first, lab, np.arange(n))
-    rank = np.empty(len(first), np.int64)
-    rank[np.argsort(first)] = np.arange(len(first))
-    new = rank[lab]
-    return Xs, [new[offset[k] : offset[k + 1]] for k in range(len(Xs))], len(first)
-
-
-def _canonical_node_positions(Xs, nodes, n_nodes) -> np.ndarray:
-    """Reference position of every model node: that of its lowest-numbered copy (the model's)."""
-    Xn = np.empty((n_nodes, 3))
-    # later filaments first, so that the first (lowest-numbered) copy is written last
-    for x, v in zip(reversed(Xs), reversed(nodes), strict=True):
-        Xn[v[::-1]] = x[::-1]
-    return Xn
-
-
-def _fold_shift(ref_point, lo, size, shift_x) -> np.ndarray:
-    n = np.floor((ref_point - lo) / size)
-    sh = -n * size
-    sh[0] -= shift_x * n[1] * size[1]
-    return sh
-
-
-def _fold_point(cur, ref, lo, size, shift_x) -> np.ndarray:
-    return cur + _fold_shift(ref, lo, size, shift_x)
-
-
-def _fold(cur, ref, lo, size, shift_x) -> list[np.ndarray]:
-    """Cut a polyline at the cell faces (by its reference points ``ref``) and fold every piece
-    into the cell; the current points ``cur`` are cut at the same parameters."""
-    out = []
-    piece = [cur[0]]
-    cell = np.floor((ref[0] - lo) / size)
-    for k in range(len(ref) - 1):
-        r0, r1 = ref[k], ref[k + 1]
-        c0, c1 = cur[k], cur[k + 1]
-        d = r1 - r0
-        ts = []
-        for ax in range(3):
-            if d[ax] != 0.0:
-                a0 = (r0[ax] - lo[ax]) / size[ax]
-                a1 = (r1[ax] - lo[ax]) / size[ax]
-                for m in range(int(np.floor(min(a0, a1))) + 1, int(np.floor(max(a0, a1))) + 1):
-                    ts.append((m - a0) / (a1 - a0))
-        for tt in sorted(ts):
-            cut = c0 + tt * (c1 - c0)
-            piece.append(cut)
-            out.append(_shift_piece(piece, cell, size, shift_x))
-            mid = r0 + min(1.0, tt + 1e-9) * d
-            cell = np.floor((mid - lo) / size)
-            piece = [cut]
-        piece.append(c1)
-    out.append(_shift_piece(piece, cell, size, shift_x))
-    return out
-
-
-def _shift_piece(piece, cell, size, shift_x) -> np.ndarray:
-    sh = -cell * size
-    sh[0] -= shift_x * cell[1] * size[1]
-    return np.asarray(piece) + sh
-
-
-def _draw_box(ax, lo, size) -> None:
-    from mpl_toolkits.mplot3d.art3d import Line3DCollection
-
-    c = np.array([[i, j, k] for i in (0, 1) for j in (0, 1) for k in (0, 1)], float) * size + lo
-    edges = [
-        (p, q)
-        for p in range(8)
-        for q in range(p + 1, 8)
-        if np.count_nonzero(np.abs(c[p] - c[q]) > 0) == 1
-    ]
-    ax.add_collection3d(
-        Line3DCollection(
-            [[c[p], c[q]] for p, q in edges], colors="0.4", linewidths=0.8, linestyles=":"
-        )
-    )
