@@ -27,9 +27,17 @@ from . import mechanisms
 from .compile import FilamentMesh, ShearGeometry, compile_fields, mesh_nodes
 from .errors import ModelError
 from .periodic import PeriodicGeometry
-from .scene import ModelSpec, register_compiler
+from .scene import ModelSpec, Scene, register_compiler
 
-__all__ = ["Model", "ModelError", "FilamentMesh", "ShearGeometry", "mesh_nodes"]
+__all__ = [
+    "Model",
+    "ModelError",
+    "FilamentMesh",
+    "ShearGeometry",
+    "mesh_nodes",
+    "as_model",
+    "as_spec",
+]
 
 
 @dataclass(frozen=True, eq=False)
@@ -382,3 +390,25 @@ class Model:
 
 
 register_compiler(Model.from_spec)
+
+
+def as_spec(network) -> ModelSpec:
+    """The :class:`~femld.scene.ModelSpec` of ``network``: a spec itself, a compiled
+    :class:`Model`'s or a :class:`~femld.scene.Scene`'s (the one conversion every function
+    taking "a network" uses)."""
+    if isinstance(network, Model):
+        return network.spec
+    if isinstance(network, Scene):
+        return network.model
+    if isinstance(network, ModelSpec):
+        return network
+    raise TypeError(
+        f"expected a ModelSpec, Scene or Model, got {type(network).__name__}; build one with "
+        "femld.Scene.from_yaml(...) or a generator of femld.networks"
+    )
+
+
+def as_model(network) -> Model:
+    """``network`` compiled: a :class:`Model` itself, else :meth:`Model.from_spec` of
+    :func:`as_spec`."""
+    return network if isinstance(network, Model) else Model.from_spec(as_spec(network))

@@ -7,6 +7,8 @@ from __future__ import annotations
 import ast
 from pathlib import Path
 
+import pytest
+
 import femld
 
 ROOT = Path(femld.__file__).resolve().parent
@@ -220,3 +222,25 @@ def test_model_compilation_is_staged():
 
     for stage in STAGES:
         assert lengths[("compile.py", stage.__name__)] <= 60, stage.__name__
+
+
+def test_one_conversion_of_a_network_into_a_spec_or_model():
+    """``femld.model.as_spec`` / ``as_model`` are the one way a function taking "a network"
+    (a ModelSpec, Scene or Model) gets its spec or compiled model; nothing under
+    ``femld/networks`` tells a Scene from a spec by itself."""
+    import femld
+    from femld.model import as_model, as_spec
+
+    sc = femld.Scene.model_validate(
+        {"model": {"filaments": [{"id": "f", "points": [[0, 0], [1, 0]], "n_elements": 2,
+                                  "material": {"EI": 1.0}}],
+                   "supports": [{"type": "clamp", "filament": "f", "at": "start"}]}}
+    )  # fmt: skip
+    m = sc.compile()
+    assert as_spec(sc) is sc.model and as_spec(m) is m.spec and as_spec(sc.model) is sc.model
+    assert as_model(m) is m and as_model(sc).n_red == m.n_red
+    with pytest.raises(TypeError, match="ModelSpec, Scene or Model"):
+        as_spec({"model": {}})
+    for p in (ROOT / "networks").glob("*.py"):
+        assert "isinstance(obj, Scene)" not in p.read_text(), p.name
+        assert "isinstance(network, Scene)" not in p.read_text(), p.name

@@ -15,22 +15,10 @@ from typing import Any
 import numpy as np
 
 from ..compile import mesh_nodes
+from ..model import as_spec
 from ..scene import ModelSpec
 
 __all__ = ["draw_network", "draw_network_3d", "node_layout"]
-
-
-def _as_spec(network) -> ModelSpec:
-    """The spec of ``network``: a :class:`~femld.scene.ModelSpec` itself, a compiled
-    :class:`~femld.model.Model`'s or a :class:`~femld.scene.Scene`'s."""
-    from ..model import Model
-    from ..scene import Scene
-
-    if isinstance(network, Model):
-        return network.spec
-    if isinstance(network, Scene):
-        return network.model
-    return network
 
 
 def node_layout(spec: ModelSpec) -> tuple[np.ndarray, list[np.ndarray]]:
@@ -437,7 +425,7 @@ def draw_network_3d(
     -------
     mpl_toolkits.mplot3d.Axes3D
     """
-    spec = _as_spec(spec)
+    spec = as_spec(spec)
     pc = spec.periodic
     if pc is not None:
         lo = np.asarray(pc.origin_point, float)

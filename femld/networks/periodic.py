@@ -28,13 +28,13 @@ import numpy as np
 from ..assembly import _block_diag
 from ..errors import ModelError
 from ..linalg import sparse_lu
-from ..model import Model
+from ..model import Model, as_model
 
 __all__ = ["strain_direction", "periodic_modulus", "linear_spectrum", "affine_modulus"]
 
 
 def _model(obj) -> Model:
-    m = obj if isinstance(obj, Model) else Model.from_spec(obj)
+    m = as_model(obj)
     if m.periodic is None:
         raise ModelError(
             "this needs a periodic cell; add model.periodic: {box: [...]} (the box protocol "

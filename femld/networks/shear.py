@@ -44,7 +44,7 @@ from .. import registry
 from ..errors import ModelError
 from ..estimators import AthermalExpansion, ZeroVariance
 from ..linalg import sparse_lu
-from ..model import Model
+from ..model import Model, as_spec
 from ..observables import BoundObservable, nonaffinity, plate_force, stress_tensor
 from ..reporters.base import Reporter
 from ..scene import ModelSpec, Scene, SimpleShear
@@ -88,7 +88,7 @@ def _model(obj, gamma: float | None = None) -> Model:
         if obj.shear is None or (gamma is not None and obj.shear.gamma != gamma):
             return Model.from_spec(sheared(obj.spec, 0.0 if gamma is None else gamma))
         return obj
-    spec = obj.model if isinstance(obj, Scene) else obj
+    spec = as_spec(obj)
     if spec.periodic is not None:
         return Model.from_spec(spec if gamma is None else sheared(spec, gamma))
     if gamma is not None or spec.shear is None:
@@ -139,7 +139,7 @@ def linear_modulus(network) -> float:
         linear stiffness (the reference state is stress-free), so this is the exact limit
         ``lim_{gamma -> 0} tau / gamma`` of the athermal response.
     """
-    if _model_spec(network).periodic is not None:
+    if as_spec(network).periodic is not None:
         from .periodic import periodic_modulus
 
         return periodic_modulus(_model(network, 0.0))
@@ -151,12 +151,6 @@ def linear_modulus(network) -> float:
     g = model.K_full @ x
     F = float(g[model.shear.top * model.node_dofs].sum())
     return F / model.shear.height**2
-
-
-def _model_spec(obj) -> ModelSpec:
-    if isinstance(obj, Scene):
-        return obj.model
-    return obj.spec if isinstance(obj, Model) else obj
 
 
 def athermal_response(network, strains: Sequence[float], tol: float = 1e-9, max_halvings: int = 8):
@@ -179,7 +173,7 @@ def athermal_response(network, strains: Sequence[float], tol: float = 1e-9, max_
     """
     from ..static import ConvergenceError, solve_static, stable_minimum
 
-    spec = _model_spec(network)
+    spec = as_spec(network)
     out = []
     prev_x = None
     prev_g = 0.0
