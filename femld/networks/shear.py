@@ -58,13 +58,99 @@ __all__ = [
     "strain_sweep",
     "regime_transitions",
     "differential_modulus",
+    "ShearProtocol",
+    "PlateShear",
+    "LeesEdwardsShear",
+    "shear_protocol",
 ]
 
 
-def sheared(spec: ModelSpec, gamma: float, **shear: Any) -> ModelSpec:
-    """``spec`` at strain ``gamma``: the simple-shear protocol's (other keys kept), or the
-    Lees--Edwards strain ``periodic.gamma`` of a periodic cell (``shear`` keys refused)."""
-    if spec.periodic is not None:
+class ShearProtocol:
+    """How a network is sheared: the plate of ``model.shear`` (:class:`PlateShear`) or the
+    Lees--Edwards strain of a periodic cell (:class:`LeesEdwardsShear`).  :func:`shear_protocol`
+    picks it once from the spec; the sweep, the continuation and the thermal levels ask it
+    instead of branching on ``model.periodic``.
+
+    ``tau = F / H^2`` in both: ``F`` the plate force, or ``sigma_xy Ly^2`` in a cell, ``H`` the
+    box height or the cell's ``Ly``."""
+
+    #: the observable a thermal level samples
+    stress_key: str
+    #: the strain at which one compile gives the modulus, the height and the checks
+    unit_strain: float
+
+    def sheared(self, spec: ModelSpec, gamma: float, **shear: Any) -> ModelSpec:
+        raise NotImplementedError
+
+    def height(self, model: Model) -> float:
+        raise NotImplementedError
+
+    def force(self, model: Model, x: np.ndarray) -> np.ndarray:
+        """``F`` of full states ``x`` (..., n_full)."""
+        raise NotImplementedError
+
+    def to_force(self, model: Model) -> float:
+        """``F`` per unit of the sampled :attr:`stress_key` observable."""
+        raise NotImplementedError
+
+    def nonaffinity(self, model: Model, x: np.ndarray) -> np.ndarray:
+        """Eq. 19 of full states ``x`` (NaN where the protocol has no clamped bottom)."""
+        raise NotImplementedError
+
+    def continuation_guess(self, model: Model, x_from: np.ndarray, dgamma: float) -> np.ndarray:
+        """A full state at the next strain from the last level's ``x_from``."""
+        raise NotImplementedError
+
+    def needs_model(self, model: Model, gamma: float | None) -> bool:
+        """True when ``model`` is not already at ``gamma`` under this protocol."""
+        raise NotImplementedError
+
+    def needs_spec(self, spec: ModelSpec, gamma: float | None) -> bool:
+        """True when ``spec`` is to be sheared to ``gamma`` (0 if None) before compiling."""
+        raise NotImplementedError
+
+
+class PlateShear(ShearProtocol):
+    """The paper's protocol: clamped bottom, the top plate moved by ``gamma H``."""
+
+    stress_key = "shear_force"
+    unit_strain = 1.0  # x0 carries Delta = H on the plate: the linear solve gives G0
+
+    def sheared(self, spec, gamma, **shear):
+        base = spec.shear.model_dump() if spec.shear is not None else {}
+        base.update(shear)
+        base["gamma"] = float(gamma)
+        return spec.model_copy(update={"shear": SimpleShear(**base)})
+
+    def height(self, model):
+        return model.shear.height
+
+    def force(self, model, x):
+        return plate_force(model, x)
+
+    def to_force(self, model):
+        return 1.0
+
+    def nonaffinity(self, model, x):
+        return nonaffinity(model, x)
+
+    def continuation_guess(self, model, x_from, dgamma):
+        return x_from + model.affine_displacement(dgamma)
+
+    def needs_model(self, model, gamma):
+        return model.shear is None or (gamma is not None and model.shear.gamma != gamma)
+
+    def needs_spec(self, spec, gamma):
+        return gamma is not None or spec.shear is None
+
+
+class LeesEdwardsShear(ShearProtocol):
+    """A periodic cell sheared through its Lees--Edwards strain ``periodic.gamma``."""
+
+    stress_key = "stress_xy"
+    unit_strain = 0.0
+
+    def sheared(self, spec, gamma, **shear):
         if shear:
             raise ModelError(
                 f"model.periodic: the periodic cell has no plate protocol ({', '.join(shear)}"
@@ -73,53 +159,79 @@ def sheared(spec: ModelSpec, gamma: float, **shear: Any) -> ModelSpec:
         return spec.model_copy(
             update={"periodic": spec.periodic.model_copy(update={"gamma": float(gamma)})}
         )
-    base = spec.shear.model_dump() if spec.shear is not None else {}
-    base.update(shear)
-    base["gamma"] = float(gamma)
-    return spec.model_copy(update={"shear": SimpleShear(**base)})
+
+    def height(self, model):
+        return model.periodic.box[1]
+
+    def force(self, model, x):
+        return stress_tensor(model, x)[..., 0, 1] * self.height(model) ** 2
+
+    def to_force(self, model):
+        return self.height(model) ** 2
+
+    def nonaffinity(self, model, x):
+        # Eq. 19 measures displacements from the clamped bottom, which a cell does not have
+        return np.full(np.shape(x)[:-1], np.nan)
+
+    def continuation_guess(self, model, x_from, dgamma):
+        return x_from  # the cell's images carry the strain; the nodes start where they were
+
+    def needs_model(self, model, gamma):
+        return gamma is not None and model.spec.periodic.gamma != gamma
+
+    def needs_spec(self, spec, gamma):
+        return gamma is not None
+
+
+def shear_protocol(network) -> ShearProtocol:
+    """The shear protocol of ``network`` (ModelSpec, Scene or Model): Lees--Edwards for a
+    periodic cell, the plate otherwise (added at strain 0 where the spec has none)."""
+    return _LEES_EDWARDS if as_spec(network).periodic is not None else _PLATE
+
+
+_PLATE, _LEES_EDWARDS = PlateShear(), LeesEdwardsShear()
+
+
+def sheared(spec: ModelSpec, gamma: float, **shear: Any) -> ModelSpec:
+    """``spec`` at strain ``gamma``: the simple-shear protocol's (other keys kept), or the
+    Lees--Edwards strain ``periodic.gamma`` of a periodic cell (``shear`` keys refused)."""
+    return shear_protocol(spec).sheared(spec, gamma, **shear)
 
 
 def _model(obj, gamma: float | None = None) -> Model:
-    if isinstance(obj, Model) and obj.periodic is not None:
-        if gamma is None or obj.spec.periodic.gamma == gamma:
-            return obj
-        return Model.from_spec(sheared(obj.spec, gamma))
+    """``obj`` compiled at strain ``gamma`` under its protocol (the plate added at 0 where the
+    spec has none; ``gamma`` None: as it is)."""
+    proto = shear_protocol(obj)
     if isinstance(obj, Model):
-        if obj.shear is None or (gamma is not None and obj.shear.gamma != gamma):
-            return Model.from_spec(sheared(obj.spec, 0.0 if gamma is None else gamma))
-        return obj
+        if not proto.needs_model(obj, gamma):
+            return obj
+        g = 0.0 if gamma is None else gamma
+        return Model.from_spec(proto.sheared(obj.spec, g))
     spec = as_spec(obj)
-    if spec.periodic is not None:
-        return Model.from_spec(spec if gamma is None else sheared(spec, gamma))
-    if gamma is not None or spec.shear is None:
-        spec = sheared(spec, 0.0 if gamma is None else gamma)
+    if proto.needs_spec(spec, gamma):
+        spec = proto.sheared(spec, 0.0 if gamma is None else gamma)
     return Model.from_spec(spec)
 
 
 def _height(model: Model) -> float:
     """``H``: the box height of the plate protocol, the cell's ``Ly`` of a periodic one."""
-    return model.periodic.box[1] if model.periodic is not None else model.shear.height
+    return shear_protocol(model).height(model)
 
 
 def _force(model: Model, x: np.ndarray) -> np.ndarray:
     """``F`` with ``tau = F / H^2``: the plate force, or ``sigma_xy Ly^2`` in a periodic cell
     (``sigma_xy`` the virial shear stress, :func:`femld.observables.stress_tensor`)."""
-    if model.periodic is None:
-        return plate_force(model, x)
-    return stress_tensor(model, x)[..., 0, 1] * _height(model) ** 2
+    return shear_protocol(model).force(model, x)
 
 
 def _stress_key(model: Model) -> str:
     """The observable a thermal level samples: the plate force, or the virial ``stress_xy``."""
-    return "stress_xy" if model.periodic is not None else "shear_force"
+    return shear_protocol(model).stress_key
 
 
 def _nonaffinity(model: Model, x: np.ndarray) -> np.ndarray:
-    """Eq. 19 for the plate protocol; NaN in a periodic cell (Eq. 19 measures displacements
-    from the clamped bottom, which a periodic cell does not have)."""
-    if model.periodic is not None:
-        return np.full(np.shape(x)[:-1], np.nan)
-    return nonaffinity(model, x)
+    """Eq. 19 for the plate protocol; NaN in a periodic cell (no clamped bottom)."""
+    return shear_protocol(model).nonaffinity(model, x)
 
 
 def linear_modulus(network) -> float:
@@ -139,11 +251,11 @@ def linear_modulus(network) -> float:
         linear stiffness (the reference state is stress-free), so this is the exact limit
         ``lim_{gamma -> 0} tau / gamma`` of the athermal response.
     """
-    if as_spec(network).periodic is not None:
+    if isinstance(shear_protocol(network), LeesEdwardsShear):
         from .periodic import periodic_modulus
 
         return periodic_modulus(_model(network, 0.0))
-    model = _model(network, 1.0)  # unit strain: x0 carries Delta = H on the plate
+    model = _model(network, PlateShear.unit_strain)  # x0 carries Delta = H on the plate
     K = model.K.tocsc()
     rhs = -np.asarray(model.P.T @ (model.K_full @ model.x0))
     q = sparse_lu(K).solve(rhs)
@@ -183,9 +295,7 @@ def athermal_response(network, strains: Sequence[float], tol: float = 1e-9, max_
         if x_from is None:
             q0 = model.initial_q()
         else:
-            x_guess = x_from
-            if model.periodic is None:
-                x_guess = x_from + model.affine_displacement(g - g_from)
+            x_guess = shear_protocol(model).continuation_guess(model, x_from, g - g_from)
             q0 = np.asarray(model.P.T @ (x_guess - model.x0))
         res = solve_static(model, q0=q0, tol=tol, max_iter=80)
         q = stable_minimum(model, res.q, tol)
@@ -578,7 +688,7 @@ def strain_sweep(
     start = _resolve_start(scene, start, thermal)
     strains = [float(g) for g in strains]
     # one compile serves G0, the height and the checks (a periodic cell: at gamma = 0)
-    unit = _model(scene.model, 0.0 if scene.model.periodic is not None else 1.0)
+    unit = _model(scene.model, shear_protocol(scene).unit_strain)
     G0 = linear_modulus(unit)
     H = _height(unit)
     points = [ShearPoint(gamma=g) for g in strains]
@@ -662,7 +772,7 @@ def strain_sweep(
             obs = res.summary["observables"]
             s = obs[_stress_key(model)]
             # the plate force, or the virial stress of a periodic cell (F = sigma_xy H^2)
-            to_force = 1.0 if model.periodic is None else H**2
+            to_force = shear_protocol(model).to_force(model)
             p.force, p.force_sem = s["mean"] * to_force, s["sem"] * to_force
             p.tau, p.tau_sem = p.force / H**2, p.force_sem / H**2
             p.n_samples = int(s["n_samples"])
