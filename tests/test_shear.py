@@ -361,3 +361,19 @@ def test_linear_modulus_of_a_compiled_model_without_shear_adds_the_protocol():
     )
     with pytest.raises(ModelError, match="shear protocol supports its edges itself"):
         linear_modulus(femld.Model.from_spec(spec))
+
+
+def test_a_generated_thermal_scene_says_what_its_sampler_will_accept(tmp_path, capsys):
+    """`femld network --kT` runs a short Metropolis pilot at the dt it writes: the header says
+    what it accepted, and a low value (the dense periodic cell at the paper's dt: about 0.07)
+    is warned about before anyone runs the scene; the paper's box (about 0.3) is not."""
+    cell, box = tmp_path / "cell.yaml", tmp_path / "box.yaml"
+    assert main(["network", "mikado", "--periodic", "--kT", "1", "-o", str(cell), "--quiet"]) == 0
+    err = capsys.readouterr().err
+    assert "accepted 0.0" in err and "hardly move" in err and "femld validate" in err, err
+    assert "a short pilot at this dt accepted 0.0" in cell.read_text()
+    assert main(["network", "paper", "--kT", "1", "-o", str(box), "--quiet"]) == 0
+    assert "warning" not in capsys.readouterr().err
+    head = box.read_text().split("model:")[0]
+    acc = float(head.split("accepted ")[1].split()[0])
+    assert 0.2 <= acc < 0.6, head

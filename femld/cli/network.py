@@ -160,7 +160,35 @@ def _finish(args, spec):
     return spec.model_copy(update=update) if update else spec
 
 
-def _header(scene: Scene, args) -> str:
+#: a generated thermal scene's Metropolis pilot runs up to this many free DOFs (a few seconds)
+PILOT_MAX_DOFS = 20_000
+#: below this pilot acceptance the generated scene's chains hardly move: a warning says so
+LOW_PILOT = 0.2
+
+
+def _pilot(scene: Scene) -> float | None:
+    """The pilot acceptance of a generated metropolis scene at its dt (None where there is no
+    such sampler or the model is too large for a quick pilot); warned about when low."""
+    it = scene.integrator
+    if it is None or it.type != "metropolis":
+        return None
+    model = scene.compile()
+    if model.n_red > PILOT_MAX_DOFS:
+        return None
+    from ..integrators.metropolis import pilot_acceptance
+
+    acc = pilot_acceptance(model, it.dt, it.options.get("theta"))
+    if acc < LOW_PILOT:
+        _warn(
+            f"the generated scene's metropolis dt = {it.dt:.4g} accepted {acc:.2f} of the "
+            f"proposals of a short pilot (below {LOW_PILOT}): its chains will hardly move in "
+            "the run, and femld run will say the averages have not mixed; `femld validate "
+            "<scene>` recommends a dt (a smaller dt needs proportionally more steps)"
+        )
+    return acc
+
+
+def _header(scene: Scene, args, pilot: float | None = None) -> str:
     """YAML comment lines that say where the run settings of a generated scene come from."""
     if scene.model.periodic is not None and scene.integrator is None:
         return (
@@ -183,8 +211,14 @@ def _header(scene: Scene, args) -> str:
         f"(dt = {it.dt:.4g}),\n"
         f"# {run.ensemble} ensemble members, the first quarter discarded as burn-in.  The\n"
         f"# {it.type} integrator samples exp(-U/kT) exactly at any dt, so the\n"
-        "# zero-variance keys (':zv') are valid; its acceptance falls as dt grows (0.3-0.4\n"
-        "# for EI = 100 kT L at t* = 8 in 400 steps); `femld validate` recommends a dt.\n"
+        "# zero-variance keys (':zv') are valid; its acceptance falls as dt grows"
+        + (
+            f";\n# a short pilot at this dt accepted {pilot:.2f} of its proposals"
+            + (" (low: the chains will hardly move)" if pilot < LOW_PILOT else "")
+            if pilot is not None
+            else ""
+        )
+        + ";\n# `femld validate` recommends a dt.\n"
     )
 
 
@@ -246,9 +280,10 @@ def cmd_network(args) -> int:
             "proportion, and a long filament wraps a small periodic cell many times; check "
             "--box, --length and --filaments (writing it anyway)"
         )
+    pilot = _pilot(scene)
     out = Path(args.out)
     out.parent.mkdir(parents=True, exist_ok=True)
-    out.write_text(_header(scene, args) + scene.to_yaml())
+    out.write_text(_header(scene, args, pilot) + scene.to_yaml())
     if not args.quiet:
         print(stats)
         print(f"scene: {out}")

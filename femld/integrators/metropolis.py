@@ -102,7 +102,7 @@ from ..linalg import sparse_lu
 from ..noise import noise_generator
 from .base import Integrator, State
 
-__all__ = ["Metropolis", "pilot_dt", "TARGET_ACCEPTANCE"]
+__all__ = ["Metropolis", "pilot_dt", "pilot_acceptance", "TARGET_ACCEPTANCE"]
 
 #: acceptance rate that :func:`pilot_dt` aims for
 TARGET_ACCEPTANCE = 0.6
@@ -916,6 +916,20 @@ def _rows(a, idx):
     if isinstance(a, np.ndarray) and a.ndim >= 1:
         return a[idx]
     return a
+
+
+def pilot_acceptance(
+    model, dt: float, theta: float | None = None, ensemble: int = 4, steps: int = 20, seed=12345
+) -> float:
+    """Acceptance of ``ensemble`` chains of ``steps`` proposals at ``dt`` from an equilibrium
+    start (:func:`femld.start.equilibrium_start`): what a run at that ``dt`` will accept, for a
+    generated scene to say before it is run.  Its own seeded stream, apart from any run."""
+    from ..start import equilibrium_start
+
+    rng = np.random.Generator(np.random.PCG64(np.random.SeedSequence(seed)))
+    q0 = equilibrium_start(model, ensemble, rng)
+    st = Metropolis(model, dt, theta=theta).advance(State(q=q0, t=0.0, step=0, rng=rng), steps)
+    return float(st.accepted.mean() / st.step)
 
 
 def pilot_dt(
