@@ -610,6 +610,13 @@ class TangentAssembler:
             shape=(len(self.pattern), n_el * k * k),
         )
         self.n = n
+        # the fixed CSC layout of the pattern (sorted by column, then row): a member's matrix
+        # is its data permuted into it, with no COO -> CSC conversion (sort) per call
+        r, c = np.divmod(self.pattern, n)
+        self._csc_order = np.lexsort((r, c))
+        self._csc_indices = r[self._csc_order]
+        self._csc_indptr = np.concatenate([[0], np.cumsum(np.bincount(c, minlength=n))])
+        self._shifted = None  # the layout of C + diag(w) K_t (shifted_sparse)
         self.fe = ForceEvaluator(model)
         # element DOF positions that reach the block: the element is asked for those columns
         # of its tangent alone (ElementBatch.tangent_stiffness_columns; a type may compute
@@ -653,7 +660,41 @@ class TangentAssembler:
         return self.assemble_sparse(self.element_tangents(q))
 
     def assemble_sparse(self, Ke: np.ndarray) -> list[sp.csc_matrix]:
-        """One CSC reduced matrix per member of element matrices ``Ke`` (B, n_el, k, k)."""
+        """One CSC reduced matrix per member of element matrices ``Ke`` (B, n_el, k, k), in
+        the fixed layout of the pattern (the same matrices a COO -> CSC conversion gives)."""
         data = (self.Qp @ Ke.reshape(Ke.shape[0], -1).T).T
-        r, c = np.divmod(self.pattern, self.n)
-        return [sp.csc_matrix((d, (r, c)), shape=(self.n, self.n)) for d in data]
+        shape, ind, ptr = (self.n, self.n), self._csc_indices, self._csc_indptr
+        return [sp.csc_matrix((d[self._csc_order], ind, ptr), shape=shape) for d in data]
+
+    def shifted_sparse(self, q: np.ndarray, C: sp.spmatrix, w: np.ndarray) -> list[sp.csc_matrix]:
+        """``C + diag(w) K_t(q_b)`` per member (CSC), the implicit step's matrices, scattered
+        into one fixed layout (the union of the patterns of ``C`` and ``K_t``, set up at the
+        first call): the same values, entry by entry, as ``C + sp.diags(w) @ K_t`` (one
+        product and one sum per entry), without the sparse sum's merge per call."""
+        if self._shifted is None or self._shifted[0] is not C:
+            self._shifted = (C, *self._shift_layout(sp.csc_matrix(C)))
+        _, pos_c, data_c, pos_k, row_k, ind, ptr = self._shifted
+        data = (self.Qp @ self.element_tangents(q).reshape(q.shape[0], -1).T).T
+        out = []
+        for d in data:
+            vals = np.zeros(len(ind))
+            vals[pos_c] = data_c
+            vals[pos_k] += w[row_k] * d
+            out.append(sp.csc_matrix((vals, ind, ptr), shape=(self.n, self.n)))
+        return out
+
+    def _shift_layout(self, C: sp.csc_matrix):
+        """Positions of ``C``'s and ``K_t``'s entries in the CSC layout of their union."""
+        n = self.n
+        C = C.copy()
+        C.sum_duplicates()
+        Cc = C.tocoo()
+        keys_c = Cc.col.astype(np.int64) * n + Cc.row  # column-major flat keys
+        r, c = np.divmod(self.pattern, n)
+        keys_k = c * n + r
+        union = np.union1d(keys_c, keys_k)
+        pos_c = np.searchsorted(union, keys_c)
+        pos_k = np.searchsorted(union, keys_k)
+        uc, ur = np.divmod(union, n)
+        ptr = np.concatenate([[0], np.cumsum(np.bincount(uc, minlength=n))])
+        return pos_c, Cc.data.copy(), pos_k, r, ur, ptr

@@ -113,3 +113,31 @@ def test_the_implicit_sparse_path_runs_through_the_pattern_solver():
         build_integrator(
             model, IntegratorSpec(type="metropolis", dt=1e-6), SolverSpec(backend="sparse-lu")
         )
+
+
+def test_the_fixed_layout_gives_the_matrices_of_the_sparse_sum():
+    """TangentAssembler.shifted_sparse scatters C + diag(w) K_t into one CSC layout: entry by
+    entry the values of ``C + sp.diags(w) @ K_t`` (bitwise), at thermal states, with the
+    layout kept from call to call (a fixed pattern: one symbolic analysis per run)."""
+    from femld.assembly import TangentAssembler
+    from femld.networks import mikado
+    from femld.networks.paper import paper_material
+    from femld.scene import ThermalBath
+
+    spec = mikado(
+        20, length=2.5, box=(3.0, 3.0), seed=3, element_size=0.3,
+        material=paper_material("ATP-120nm"), element_options={"frame": "corotational"},
+        periodic=True, bath=ThermalBath(kT=1.0, xi=1.0, noise="consistent"),
+    )  # fmt: skip
+    model = femld.Model.from_spec(spec)
+    ta = TangentAssembler(model)
+    rng = np.random.default_rng(4)
+    w = np.where(np.asarray(model.C.diagonal()) > 0, 1e-5, 1.0) * (1 + rng.random(model.n_red))
+    layouts = set()
+    for _ in range(2):
+        q = 1e-3 * rng.standard_normal((3, model.n_red))
+        for K, A in zip(ta.sparse(q), ta.shifted_sparse(q, model.C, w), strict=True):
+            ref = (model.C + sp.diags(w) @ K).toarray()
+            assert np.array_equal(A.toarray(), ref)
+            layouts.add((A.indptr.tobytes(), A.indices.tobytes()))
+    assert len(layouts) == 1

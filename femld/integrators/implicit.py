@@ -473,11 +473,11 @@ class Implicit(Integrator):
                 A = self._C + w[:, None] * self._ta.dense(q)
                 dq = np.linalg.solve(A, rhs[..., None])[..., 0]
             else:
-                Ws, ps = sp.diags(w), self.pattern_solver()
+                ps = self.pattern_solver()
                 dq = np.stack(
                     [
-                        ps.factor(self._C + Ws @ Kb).solve(rhs[b])
-                        for b, Kb in enumerate(self._ta.sparse(q))
+                        ps.factor(A).solve(rhs[b])
+                        for b, A in enumerate(self._ta.shifted_sparse(q, self._C, w))
                     ]
                 )
             q = q + dq
