@@ -57,6 +57,31 @@ def _print_obs(summary: dict) -> None:
         print(f"  {k}: {v['mean']:.6g} +/- {sem_s}{rel}")
 
 
+def read_partial(path: Path, load, info, fingerprint: str, what: str):
+    """The interrupted run's table at ``path`` for ``--resume`` (``load(text)`` parses it,
+    ``info(table)`` is its dict with ``complete`` and ``fingerprint``), or None where there is
+    none to resume: no file, or a complete table, which is then run again.  A file that does
+    not parse, or a partial table of another scene or other options, is refused."""
+    if not path.is_file():
+        return None
+    try:
+        table = load(path.read_text())
+    except (ValueError, KeyError, TypeError) as e:
+        raise SceneError(
+            f"--resume: {path} is not a {what} table ({e}); give another --out or remove it"
+        ) from None
+    meta = info(table)
+    if meta.get("complete", True):
+        return None
+    if meta.get("fingerprint") != fingerprint:
+        raise SceneError(
+            f"--resume: {path} is the partial {what} of another scene or other options (its "
+            "fingerprint differs); resume with the scene and options it ran, or give another "
+            "--out"
+        )
+    return table
+
+
 def _warn(text: str) -> None:
     print(f"femld: warning: {text}", file=sys.stderr)
 

@@ -32,7 +32,7 @@ import numpy as np
 
 from ..errors import SceneError
 from ..scene import Scene
-from .common import _load, _warn, write_atomic
+from .common import _load, _warn, read_partial, write_atomic
 
 __all__ = ["add_network_commands", "parse_strains"]
 
@@ -116,22 +116,13 @@ def cmd_shear(args) -> int:
 
 
 def _partial_table(out: Path, fingerprint: str):
-    """The interrupted sweep's table in ``out`` to resume (None when there is none to resume:
-    no table, or a complete one, which is then run again)."""
+    """The interrupted sweep's table in ``out`` to resume (:func:`.common.read_partial`)."""
     from ..networks.shear import ShearTable
 
-    path = out / "shear.json"
-    if not path.exists():
-        return None
-    table = ShearTable.from_json(path.read_text())
-    if table.meta.get("complete", True):
-        return None
-    if table.meta.get("scene_fingerprint") != fingerprint:
-        raise SceneError(
-            f"--resume: {path} is the partial sweep of another scene (its fingerprint differs "
-            "from this scene's); resume with the scene it ran, or give another --out"
-        )
-    return table
+    def info(table) -> dict:
+        return {**table.meta, "fingerprint": table.meta.get("scene_fingerprint")}
+
+    return read_partial(out / "shear.json", ShearTable.from_json, info, fingerprint, "sweep")
 
 
 def _material(args):

@@ -27,6 +27,7 @@ from pathlib import Path
 from .. import registry
 from ..errors import SceneError
 from ..scene import Scene
+from .common import read_partial
 
 __all__ = ["add_rheology_command", "cmd_rheology"]
 
@@ -151,28 +152,12 @@ def _fingerprint(scene: Scene, omegas, args) -> str:
 
 
 def _partial_table(out: Path, fingerprint: str):
-    """The interrupted run's table in ``out`` to resume (None where there is none to resume:
-    no table, or a complete one, which is then run again)."""
+    """The interrupted run's moduli table in ``out`` to resume (:func:`.common.read_partial`)."""
     from ..networks.rheology import ModuliTable
 
-    path = out / "moduli.json"
-    if not path.is_file():
-        return None
-    try:
-        table = ModuliTable.from_json(path.read_text())
-    except (ValueError, KeyError, TypeError) as e:
-        raise SceneError(
-            f"--resume: {path} is not a moduli table ({e}); give another --out or remove it"
-        ) from None
-    if table.info.get("complete", True):
-        return None
-    if table.info.get("fingerprint") != fingerprint:
-        raise SceneError(
-            f"--resume: {path} is the partial run of another scene or other options (its "
-            "fingerprint differs); resume with the scene and options it ran, or give another "
-            "--out"
-        )
-    return table
+    return read_partial(
+        out / "moduli.json", ModuliTable.from_json, lambda t: t.info, fingerprint, "rheology run"
+    )
 
 
 def add_rheology_command(sub) -> None:
