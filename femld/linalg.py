@@ -88,9 +88,10 @@ def sparse_solve(A, b: np.ndarray) -> np.ndarray:
 #: with its analysis, 31 ms for the numeric refactorisation alone, which a run with one
 #: sparsity pattern needs after its first step.
 BACKENDS = ("auto", "sparse-lu", "pardiso")
-#: ``auto`` uses PARDISO, where installed, from this many unknowns on (below, SuperLU's
-#: set-up is the cheaper)
-PARDISO_MIN = 2000
+#: ``auto`` uses PARDISO, where installed, from this many unknowns on: below it SuperLU was as
+#: fast or faster per member-step (48.7 against 49.5 ms at 9924 DOFs, 4.2 against 9.6 ms at
+#: 694; ``benchmarks/bench_solver.py``), above it PARDISO pays (126 against 156 ms at 23 382)
+PARDISO_MIN = 10_000
 
 
 def pardiso_available() -> bool:
