@@ -133,7 +133,7 @@ def _one_style(commands: dict) -> None:
                 metavar="N",
                 help=f"BLAS threads of every step and solve (default: ${ENV}, else 1 up to "
                 f"{SINGLE_THREAD_MAX_DOFS} free DOFs and the BLAS default above); sweep "
-                "workers on this machine inherit it",
+                "tasks carry it to their workers",
             )
         kinds = {attr: kind for attr, _, kind in OUTPUTS.get(name, [])}
         for action in parser._actions:

@@ -52,7 +52,7 @@ def add_run_options(run_parser: argparse.ArgumentParser) -> None:
         type=int,
         default=10000,
         metavar="N",
-        help="checkpoint every N steps (10000)",
+        help="checkpoint every N steps",
     )
 
 
