@@ -25,6 +25,20 @@ def system(n=300, seed=0):
     return sp.csr_matrix(C + sp.diags(w) @ K), rng.standard_normal(n)
 
 
+def thermal_cell():
+    """The README's thermal periodic Mikado cell (694 DOFs: the implicit step's sparse path)."""
+    from femld.networks import mikado
+    from femld.networks.paper import paper_material
+    from femld.scene import ThermalBath
+
+    spec = mikado(
+        20, length=2.5, box=(3.0, 3.0), seed=3, element_size=0.3,
+        material=paper_material("ATP-120nm"), element_options={"frame": "corotational"},
+        periodic=True, bath=ThermalBath(kT=1.0, xi=1.0, noise="consistent"),
+    )  # fmt: skip
+    return femld.Model.from_spec(spec)
+
+
 def test_the_choice_of_backend():
     assert resolve_backend("sparse-lu", 10**6) == "sparse-lu"
     assert resolve_backend("auto", PARDISO_MIN - 1) == "sparse-lu"
@@ -84,16 +98,8 @@ def test_the_implicit_sparse_path_runs_through_the_pattern_solver():
     default (auto is SuperLU below PARDISO_MIN DOFs or without the extra)."""
     from femld.api import build_integrator
     from femld.integrators.base import State
-    from femld.networks import mikado
-    from femld.networks.paper import paper_material
-    from femld.scene import ThermalBath
 
-    spec = mikado(
-        20, length=2.5, box=(3.0, 3.0), seed=3, element_size=0.3,
-        material=paper_material("ATP-120nm"), element_options={"frame": "corotational"},
-        periodic=True, bath=ThermalBath(kT=1.0, xi=1.0, noise="consistent"),
-    )  # fmt: skip
-    model = femld.Model.from_spec(spec)
+    model = thermal_cell()
     assert model.n_red > 400, model.n_red  # beyond the dense path
     out = []
     for backend in ("auto", "sparse-lu"):
@@ -120,16 +126,8 @@ def test_the_fixed_layout_gives_the_matrices_of_the_sparse_sum():
     entry the values of ``C + sp.diags(w) @ K_t`` (bitwise), at thermal states, with the
     layout kept from call to call (a fixed pattern: one symbolic analysis per run)."""
     from femld.assembly import TangentAssembler
-    from femld.networks import mikado
-    from femld.networks.paper import paper_material
-    from femld.scene import ThermalBath
 
-    spec = mikado(
-        20, length=2.5, box=(3.0, 3.0), seed=3, element_size=0.3,
-        material=paper_material("ATP-120nm"), element_options={"frame": "corotational"},
-        periodic=True, bath=ThermalBath(kT=1.0, xi=1.0, noise="consistent"),
-    )  # fmt: skip
-    model = femld.Model.from_spec(spec)
+    model = thermal_cell()
     ta = TangentAssembler(model)
     rng = np.random.default_rng(4)
     w = np.where(np.asarray(model.C.diagonal()) > 0, 1e-5, 1.0) * (1 + rng.random(model.n_red))

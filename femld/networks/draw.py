@@ -17,6 +17,7 @@ import numpy as np
 from ..compile import mesh_nodes
 from ..model import as_spec
 from ..scene import ModelSpec
+from .graph import components
 
 __all__ = ["draw_network", "draw_network_3d", "node_layout"]
 
@@ -52,12 +53,8 @@ def node_layout(spec: ModelSpec) -> tuple[np.ndarray, list[np.ndarray]]:
         ids = [int(local[by_id[f]][_index(at, len(local[by_id[f]]))]) for f, at in c.nodes]
         rows += ids[1:]
         cols += ids[:-1]
-    import scipy.sparse as sp
-    from scipy.sparse.csgraph import connected_components
-
     n = len(X)
-    g = sp.coo_matrix((np.ones(len(rows)), (rows, cols)), shape=(n, n))
-    _, lab = connected_components(g, directed=False)
+    lab = components(n, rows, cols)
     first = np.full(lab.max() + 1, n)
     np.minimum.at(first, lab, np.arange(n))
     rank = np.empty(len(first), np.int64)

@@ -96,6 +96,7 @@ from ..scene import (
     SimpleShear,
     ThermalBath,
 )
+from .graph import components
 
 __all__ = [
     "mikado",
@@ -465,7 +466,7 @@ def network_stats(spec: ModelSpec) -> NetworkStats:
             rows += ids[1:]
             cols += ids[:-1]
     n_total = int(offset[-1])
-    labels = _components(n_total, np.asarray(rows, int), np.asarray(cols, int))
+    labels = components(n_total, np.asarray(rows, int), np.asarray(cols, int))
     n_nodes = int(labels.max()) + 1 if n_total else 0
 
     seg = np.concatenate([np.asarray(f.segment_lengths()) for f in fil])
@@ -634,15 +635,6 @@ def _intersect(pa, r, lr, qa, s, ls, tol, label):
     return np.concatenate(out_k), np.concatenate(out_t), np.concatenate(out_u)
 
 
-def _components(n: int, rows: np.ndarray, cols: np.ndarray) -> np.ndarray:
-    """Connected-component label of each of ``n`` vertices given undirected edges."""
-    import scipy.sparse as sp
-    from scipy.sparse.csgraph import connected_components
-
-    g = sp.coo_matrix((np.ones(len(rows)), (rows, cols)), shape=(n, n))
-    return connected_components(g, directed=False)[1]
-
-
 def _network(
     p0,
     p1,
@@ -770,7 +762,7 @@ def _junction_graph(a, b, names, lo, hi, min_segment, tol):
     rows = np.zeros(0, np.int64)
     cols = np.zeros(0, np.int64)
     for _ in range(n_nodes + 1):  # clusters only grow, so this terminates
-        labels = _components(n_nodes, rows, cols)
+        labels = components(n_nodes, rows, cols)
         n_cl = int(labels.max()) + 1
         wc = is_cross.astype(float)
         nc_cl = np.bincount(labels, wc, n_cl)
@@ -815,7 +807,7 @@ def _prune(pos, paths, names, lo, hi, tol, keep_dangling=False):
     bottom = np.abs(pos[:, 1] - lo[1]) <= tol
     top = np.abs(pos[:, 1] - hi[1]) <= tol
     alive = np.ones(len(u), bool) if keep_dangling else _peel(nv, u, w, bottom | top)
-    lab = _components(nv, u[alive], w[alive])
+    lab = components(nv, u[alive], w[alive])
     n_lab = int(lab.max()) + 1
     has_b = np.bincount(lab[bottom], None, n_lab) > 0
     has_t = np.bincount(lab[top], None, n_lab) > 0
@@ -991,7 +983,7 @@ def _periodic_junction_graph(a, b, names, origin, box, min_segment, tol):
     rows = np.zeros(0, np.int64)
     cols = np.zeros(0, np.int64)
     for _ in range(n_nodes + 1):  # clusters only grow, so this terminates
-        labels = _components(n_nodes, rows, cols)
+        labels = components(n_nodes, rows, cols)
         n_cl = int(labels.max()) + 1
         lab = labels[inc_node]
         # a merged junction is far smaller than the cell: the copies of its points nearest to
@@ -1060,7 +1052,7 @@ def _wrapping(
         for a strip that wraps along one direction, 2 for a network that spans the cell in
         both directions (connected to its images in x and in y).
     """
-    labels = _components(n_vertices, u, w)
+    labels = components(n_vertices, u, w)
     n_lab = int(labels.max()) + 1 if n_vertices else 0
     src = np.concatenate([u, w])
     order = np.argsort(src, kind="stable")

@@ -111,6 +111,7 @@ from ..scene import (
     SpringCrosslink,
     ThermalBath,
 )
+from .graph import components
 from .mikado import DEFAULT_MATERIAL, _draw_lengths
 
 __all__ = [
@@ -939,8 +940,4 @@ def _n_merged(n: int, rows, cols) -> int:
     """How many of ``n`` nodes disappear when the given node pairs are welded."""
     if not rows:
         return 0
-    import scipy.sparse as sp
-    from scipy.sparse.csgraph import connected_components
-
-    g = sp.coo_matrix((np.ones(len(rows)), (rows, cols)), shape=(n, n))
-    return n - connected_components(g, directed=False)[0]
+    return n - int(components(n, rows, cols).max()) - 1
