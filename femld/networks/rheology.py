@@ -337,9 +337,9 @@ def _check_model(model: Model) -> None:
 
 
 #: the integrator a driven run uses where the scene names none that can follow a driven strain:
-#: ``implicit`` at theta = 1 with a bath (theta = 1/2 failed its Newton iteration or left its
-#: bounds within tens of steps on the thermal 120 nm Mikado cell at omega = 1e2 and 1e4, at
-#: 200 and 800 steps per cycle; theta = 1 ran there, with a steady-response error O(omega dt) =
+#: ``implicit`` at theta = 1 with a bath (theta = 1/2 failed its Newton iteration on the thermal
+#: 120 nm Mikado cell at omega = 1e2, step 31 at 200 steps per cycle and step 44 at 800, and at
+#: omega = 1e4, step 279; theta = 1 ran there, with a steady-response error O(omega dt) =
 #: O(2 pi / N)), theta = 1/2 without one (second order, no noise to excite the stiff modes)
 DRIVEN_THETA = {"thermal": 1.0, "athermal": 0.5}
 
