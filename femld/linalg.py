@@ -165,8 +165,10 @@ class PatternSolver:
             self._solver = pypardiso.PyPardisoSolver(mtype=11)  # real, structurally symmetric
         s = self._solver
         zero = np.zeros((A.shape[0], 1))
-        if same:
-            s.set_phase(22)  # numeric factorisation with the kept analysis
+        if same and hasattr(s, "_call_pardiso"):
+            # numeric factorisation with the kept analysis (phase 22): pypardiso has no public
+            # call for it, so its internal one is used where it exists, phase 12 otherwise
+            s.set_phase(22)
             s._call_pardiso(A, zero)
             s.factorized_A = A.copy()
             self.counts["numeric"] += 1
