@@ -666,25 +666,36 @@ class TangentAssembler:
         shape, ind, ptr = (self.n, self.n), self._csc_indices, self._csc_indptr
         return [sp.csc_matrix((d[self._csc_order], ind, ptr), shape=shape) for d in data]
 
-    def shifted_sparse(self, q: np.ndarray, C: sp.spmatrix, w: np.ndarray) -> list[sp.csc_matrix]:
-        """``C + diag(w) K_t(q_b)`` per member (CSC), the implicit step's matrices, scattered
-        into one fixed layout (the union of the patterns of ``C`` and ``K_t``, set up at the
-        first call): the same values, entry by entry, as ``C + sp.diags(w) @ K_t`` (one
-        product and one sum per entry), without the sparse sum's merge per call."""
+    def shifted_sparse(
+        self, q: np.ndarray, C: sp.spmatrix, w: np.ndarray, shift: np.ndarray | None = None
+    ) -> list[sp.csc_matrix]:
+        """``C + diag(w) (K_t(q_b) + shift_b I)`` per member (CSC), the implicit step's
+        matrices (``shift`` (B,), default none: the Newton step's regularisation), scattered into
+        one fixed layout (the union of the patterns of ``C``, ``K_t`` and the diagonal, set up
+        at the first call): the same values, entry by entry, as the sparse expression
+        ``C + sp.diags(w) @ (K_t + shift_b I)`` (the same products and sums per entry), without
+        its merges per call."""
         if self._shifted is None or self._shifted[0] is not C:
             self._shifted = (C, *self._shift_layout(sp.csc_matrix(C)))
-        _, pos_c, data_c, pos_k, row_k, ind, ptr = self._shifted
+        _, pos_c, data_c, pos_k, row_k, diag_k, pos_d, row_d, ind, ptr = self._shifted
         data = (self.Qp @ self.element_tangents(q).reshape(q.shape[0], -1).T).T
         out = []
-        for d in data:
+        for b, d in enumerate(data):
+            s = 0.0 if shift is None else float(shift[b])
+            if s > 0:
+                d = d.copy()
+                d[diag_k] += s  # K_t + s I where K_t has the diagonal entry
             vals = np.zeros(len(ind))
             vals[pos_c] = data_c
             vals[pos_k] += w[row_k] * d
+            if s > 0:
+                vals[pos_d] += w[row_d] * s  # and where it has none
             out.append(sp.csc_matrix((vals, ind, ptr), shape=(self.n, self.n)))
         return out
 
     def _shift_layout(self, C: sp.csc_matrix):
-        """Positions of ``C``'s and ``K_t``'s entries in the CSC layout of their union."""
+        """Positions of ``C``'s and ``K_t``'s entries, and of the diagonal entries ``K_t``
+        lacks, in the CSC layout of their union."""
         n = self.n
         C = C.copy()
         C.sum_duplicates()
@@ -692,9 +703,14 @@ class TangentAssembler:
         keys_c = Cc.col.astype(np.int64) * n + Cc.row  # column-major flat keys
         r, c = np.divmod(self.pattern, n)
         keys_k = c * n + r
-        union = np.union1d(keys_c, keys_k)
+        keys_d = np.arange(n, dtype=np.int64) * (n + 1)  # the same in either order
+        has_d = np.isin(keys_d, self.pattern)
+        union = np.union1d(np.union1d(keys_c, keys_k), keys_d)
         pos_c = np.searchsorted(union, keys_c)
         pos_k = np.searchsorted(union, keys_k)
+        diag_k = np.searchsorted(self.pattern, keys_d[has_d])  # into K_t's data
+        row_d = np.flatnonzero(~has_d)
+        pos_d = np.searchsorted(union, keys_d[~has_d])
         uc, ur = np.divmod(union, n)
         ptr = np.concatenate([[0], np.cumsum(np.bincount(uc, minlength=n))])
-        return pos_c, Cc.data.copy(), pos_k, r, ur, ptr
+        return pos_c, Cc.data.copy(), pos_k, r, diag_k, pos_d, row_d, ur, ptr

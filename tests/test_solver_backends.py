@@ -122,9 +122,10 @@ def test_the_implicit_sparse_path_runs_through_the_pattern_solver():
 
 
 def test_the_fixed_layout_gives_the_matrices_of_the_sparse_sum():
-    """TangentAssembler.shifted_sparse scatters C + diag(w) K_t into one CSC layout: entry by
-    entry the values of ``C + sp.diags(w) @ K_t`` (bitwise), at thermal states, with the
-    layout kept from call to call (a fixed pattern: one symbolic analysis per run)."""
+    """TangentAssembler.shifted_sparse scatters C + diag(w) K_t (and the Newton step's
+    C + diag(w) (K_t + s I)) into one CSC layout: entry by entry the values of the sparse
+    expression (bitwise), at thermal states, with the layout kept from call to call (a fixed
+    pattern: one symbolic analysis per run)."""
     from femld.assembly import TangentAssembler
 
     model = thermal_cell()
@@ -137,5 +138,13 @@ def test_the_fixed_layout_gives_the_matrices_of_the_sparse_sum():
         for K, A in zip(ta.sparse(q), ta.shifted_sparse(q, model.C, w), strict=True):
             ref = (model.C + sp.diags(w) @ K).toarray()
             assert np.array_equal(A.toarray(), ref)
+            layouts.add((A.indptr.tobytes(), A.indices.tobytes()))
+        # the Newton step's regularised matrices, C + W (K_t + s I), members with and without
+        shift = np.array([0.0, 3.7, 1e-3])
+        for K, A, s in zip(
+            ta.sparse(q), ta.shifted_sparse(q, model.C, w, shift), shift, strict=True
+        ):
+            Ks = K + s * sp.eye(K.shape[0], format="csc") if s > 0 else K
+            assert np.array_equal(A.toarray(), (model.C + sp.diags(w) @ Ks).toarray())
             layouts.add((A.indptr.tobytes(), A.indices.tobytes()))
     assert len(layouts) == 1

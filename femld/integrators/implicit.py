@@ -413,8 +413,8 @@ class Implicit(Integrator):
             A = self._C + w[:, None] * self._ta.dense(qm)[0]
             self._shared_lu = ("dense", sla.lu_factor(A))
         else:
-            Kb = self._ta.sparse(qm)[0]
-            self._shared_lu = ("sparse", self.pattern_solver().factor(self._C + sp.diags(w) @ Kb))
+            A = self._ta.shifted_sparse(qm, self._C, w)[0]
+            self._shared_lu = ("sparse", self.pattern_solver().factor(A))
         self._shared_step = step
 
     def _solve_shared(self, rhs: np.ndarray) -> np.ndarray:
@@ -520,13 +520,9 @@ class Implicit(Integrator):
                 K = K + shift[todo][:, None, None] * np.eye(K.shape[-1])
             A = self._C + w[:, None] * K
             return -np.linalg.solve(A, G[todo][..., None])[..., 0]
-        Ws = sp.diags(w)
-        out = []
-        for b, Kb in zip(todo, self._ta.sparse(q[todo]), strict=True):
-            if shift[b] > 0:
-                Kb = Kb + shift[b] * sp.eye(Kb.shape[0], format="csc")
-            out.append(-self.pattern_solver().factor(self._C + Ws @ Kb).solve(G[b]))
-        return np.stack(out)
+        ps = self.pattern_solver()
+        mats = self._ta.shifted_sparse(q[todo], self._C, w, shift[todo])
+        return np.stack([-ps.factor(A).solve(G[b]) for b, A in zip(todo, mats, strict=True)])
 
     def _newton(self, q0: np.ndarray, r: np.ndarray, rhs: np.ndarray, step: int) -> np.ndarray:
         r"""One backward-Euler step ``C (q - q0) = W r(q) + b`` solved to convergence.
