@@ -39,7 +39,7 @@ from .integrators.base import Integrator, State
 from .observables import compile_observables, evaluate
 from .reporters.base import Snapshot
 from .scene import ObservableSpec, RunSpec
-from .threads import SINGLE_THREAD_MAX_DOFS, limit
+from .threads import limit
 
 __all__ = [
     "Simulation",
@@ -320,9 +320,6 @@ class Simulation:
     ENERGY_BOUND_KT = 100.0
     #: any run stops when a node moves by more than this many times the model's size
     DISPLACEMENT_BOUND = 100.0
-    #: up to this many free DOFs the run limits BLAS to one thread unless ``FEMLD_THREADS``
-    #: says otherwise (:mod:`femld.threads`, the one thread policy)
-    SINGLE_THREAD_MAX_DOFS = SINGLE_THREAD_MAX_DOFS
     #: a thermal run shorter than this many slowest relaxation times gets a warning
     MIN_RUN_TAU = 2.0
 

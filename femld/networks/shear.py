@@ -34,6 +34,7 @@ import csv
 import io
 import json
 import time
+from abc import ABC, abstractmethod
 from collections.abc import Callable, Sequence
 from dataclasses import asdict, dataclass, field, replace
 from typing import Any
@@ -65,7 +66,7 @@ __all__ = [
 ]
 
 
-class ShearProtocol:
+class ShearProtocol(ABC):
     """How a network is sheared: the plate of ``model.shear`` (:class:`PlateShear`) or the
     Lees--Edwards strain of a periodic cell (:class:`LeesEdwardsShear`).  :func:`shear_protocol`
     picks it once from the spec; the sweep, the continuation and the thermal levels ask it
@@ -79,35 +80,37 @@ class ShearProtocol:
     #: the strain at which one compile gives the modulus, the height and the checks
     unit_strain: float
 
+    @abstractmethod
     def sheared(self, spec: ModelSpec, gamma: float, **shear: Any) -> ModelSpec:
-        raise NotImplementedError
+        """``spec`` at strain ``gamma`` under this protocol (``shear``: plate keys)."""
 
+    @abstractmethod
     def height(self, model: Model) -> float:
-        raise NotImplementedError
+        """``H`` of ``tau = F / H^2``."""
 
+    @abstractmethod
     def force(self, model: Model, x: np.ndarray) -> np.ndarray:
         """``F`` of full states ``x`` (..., n_full)."""
-        raise NotImplementedError
 
+    @abstractmethod
     def to_force(self, model: Model) -> float:
         """``F`` per unit of the sampled :attr:`stress_key` observable."""
-        raise NotImplementedError
 
+    @abstractmethod
     def nonaffinity(self, model: Model, x: np.ndarray) -> np.ndarray:
         """Eq. 19 of full states ``x`` (NaN where the protocol has no clamped bottom)."""
-        raise NotImplementedError
 
+    @abstractmethod
     def continuation_guess(self, model: Model, x_from: np.ndarray, dgamma: float) -> np.ndarray:
         """A full state at the next strain from the last level's ``x_from``."""
-        raise NotImplementedError
 
+    @abstractmethod
     def needs_model(self, model: Model, gamma: float | None) -> bool:
         """True when ``model`` is not already at ``gamma`` under this protocol."""
-        raise NotImplementedError
 
+    @abstractmethod
     def needs_spec(self, spec: ModelSpec, gamma: float | None) -> bool:
         """True when ``spec`` is to be sheared to ``gamma`` (0 if None) before compiling."""
-        raise NotImplementedError
 
 
 class PlateShear(ShearProtocol):
