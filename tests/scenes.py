@@ -80,3 +80,22 @@ class CrashAt(Reporter):
     def report(self, sim, snap):
         if snap.step == self.step:
             raise Crash
+
+
+def small_thermal_cell():
+    """A thermal periodic Mikado cell (9 filaments of 2.5 L in a 2 L cell, F-ATP-actin at
+    120 nm, kT = 1, consistent noise): stiff, with drag-free axial DOFs."""
+    from femld.networks import mikado
+    from femld.networks.paper import paper_material
+    from femld.scene import ThermalBath
+
+    return mikado(
+        9,
+        length=2.5,
+        box=(2.0, 2.0),
+        seed=1,
+        element_size=0.3,
+        periodic=True,
+        material=paper_material("ATP-120nm"),
+        bath=ThermalBath(kT=1.0, xi=1.0, noise="consistent"),
+    )

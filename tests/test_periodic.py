@@ -508,21 +508,12 @@ def test_a_model_at_another_strain_is_a_new_model_and_evaluators_follow_it():
 
 
 def test_a_stuck_metropolis_chain_is_warned_about():
-    from femld.api import build_simulation
-    from femld.networks import mikado
-    from femld.networks.paper import paper_material
-    from femld.scene import Scene, ThermalBath
+    from scenes import small_thermal_cell
 
-    spec = mikado(
-        9,
-        length=2.5,
-        box=(2.0, 2.0),
-        seed=1,
-        element_size=0.3,
-        periodic=True,
-        material=paper_material("ATP-120nm"),
-        bath=ThermalBath(kT=1.0, xi=1.0, noise="consistent"),
-    )
+    from femld.api import build_simulation
+    from femld.scene import Scene
+
+    spec = small_thermal_cell()
     sc = Scene.model_validate(
         {
             "model": spec.model_dump(),

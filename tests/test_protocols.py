@@ -51,20 +51,11 @@ def test_a_driven_run_checkpointed_and_resumed_repeats_the_uninterrupted_run_bit
     axial DOFs re-equilibrated at every strain change): interrupted at step 70, resumed from
     the checkpoint of step 50; the end state, its strain and random stream, and every stress
     sample after the checkpoint equal the uninterrupted run's bit for bit."""
-    from femld.networks import mikado
-    from femld.networks.paper import paper_material
-    from femld.scene import Scene, ThermalBath
+    from scenes import small_thermal_cell
 
-    spec = mikado(
-        9,
-        length=2.5,
-        box=(2.0, 2.0),
-        seed=1,
-        element_size=0.3,
-        periodic=True,
-        material=paper_material("ATP-120nm"),
-        bath=ThermalBath(kT=1.0, xi=1.0, noise="consistent"),
-    )
+    from femld.scene import Scene
+
+    spec = small_thermal_cell()
     sc = Scene.model_validate({"model": spec.model_dump()})
     model = sc.compile()
     assert len(model.fast_axial) > 0
