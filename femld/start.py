@@ -37,6 +37,9 @@ DENSE_MAX_DOFS = 6000
 #: the draws are projected onto the stretching shells where their mean second-order excess
 #: reaches this many thermal widths (root-sum-square over the shells)
 SHELL_START_RATIO = 5.0
+#: an anchored stiff filament starts from the tensioned Gaussian about its straight state where
+#: its mean-field strain ``t_j / k_j`` reaches this many shell widths (:func:`_taut_start`)
+TAUT_START_MIN = 1.0
 
 
 def athermal_equilibrium(model) -> np.ndarray:
@@ -136,6 +139,9 @@ def _onto_shells(model, q, q0, S, F, X, rng) -> np.ndarray:
     if sc is None:
         return q
     kT = float(model.bath.kT)
+    taut = _taut_start(model, sc, len(q), rng)
+    if taut is not None:
+        return taut
     xe0 = sc.element_dofs(q0[None])
     c0 = sc.values(xe0)[0]
     G0 = sc.slow_gradients(xe0, None if X is None else X[None])[0]
@@ -145,6 +151,97 @@ def _onto_shells(model, q, q0, S, F, X, rng) -> np.ndarray:
         return q
     target = c0 + sigma * rng.standard_normal((len(q), sc.m))
     return project_onto_shells(model, sc, q, target, q0)[0]
+
+
+def _taut_start(model, sc, B: int, rng) -> np.ndarray | None:
+    r"""Draws of a model whose shells are all anchored and taut at their thermal tension.
+
+    A filament held at both ends (every shell anchored: :attr:`StretchCoordinates.anchored`)
+    whose bending stores more length than the imposed shortening is not buckled at ``kT > 0``:
+    its equilibrium is the straight state fluctuating under an entropic tension, with a stored
+    length of a few shell widths.  The athermal equilibrium (a buckled elastica, or the straight
+    state) is the wrong place for the Laplace draw, and a draw put onto ``c_0 + sigma z`` starts
+    the filament with almost no stored length, where the sampler's tangents are far from those
+    of the equilibrium.  Here the tensions ``t_j`` [energy per unit strain] solve the mean-field
+    condition
+
+    .. math:: t_j / k_j = c_{\mathrm{ref}, j} + \tfrac12 kT\,
+              \mathrm{tr}\big(M_j\,(H_b + \textstyle\sum_i t_i M_i)^{-1}\big),
+
+    (``H_b`` the tangent of the straight reference without the shells' stretching, ``M_j`` the
+    Hessian of ``c_j`` on the slow DOFs: the stored length of the Gaussian at tension ``t``),
+    and where every ``t_j / k_j`` reaches :data:`TAUT_START_MIN` widths ``sigma_j`` the
+    members are drawn from ``N(s_ref, kT (H_b + sum t_j M_j)^-1)``, the drag-free DOFs
+    at equilibrium.  Returns None (the Laplace draw at the athermal state is kept) where a
+    shell is not anchored, where some tension is below that (the imposed shortening comes near
+    or beyond the thermal stored length: a buckled or marginal filament) or where the model is
+    too large for the dense solve."""
+    from .assembly import FastEquilibrium, TangentAssembler
+    from .stiff import bending_tangents
+
+    if sc.anchored is None or not np.all(sc.anchored):
+        return None
+    S, F = sc.slow, sc.fast
+    if len(S) > 2000:
+        return None
+    n = model.n_red
+    q = np.zeros((1, n))
+    if len(F):
+        q = FastEquilibrium(model, F).solve(q)[0]
+    Hb = bending_tangents(model, sc, q)[0].toarray()[np.ix_(S, S)]
+    Hb = 0.5 * (Hb + Hb.T)
+    xe = sc.element_dofs(q)
+    el = model.elements
+    ta = TangentAssembler(model)
+    hess = el.axial_strain_hessian(xe)  # (1, n_el, k, k)
+    W = sc.weights.tocsr()
+    M = []
+    for j in range(sc.m):
+        w = np.zeros(el.n_el)
+        w[W.indices[W.indptr[j] : W.indptr[j + 1]]] = W.data[W.indptr[j] : W.indptr[j + 1]]
+        Mj = ta.assemble_dense(w[None, :, None, None] * hess)[0][np.ix_(S, S)]
+        M.append(0.5 * (Mj + Mj.T))
+    kT, k, c_ref = float(model.bath.kT), sc.stiffness, sc.c_ref
+    t = np.zeros(sc.m)
+
+    def stored(tt: np.ndarray) -> np.ndarray | None:
+        H = Hb + sum(ti * Mi for ti, Mi in zip(tt, M, strict=True))
+        try:
+            L = np.linalg.cholesky(H)
+        except np.linalg.LinAlgError:
+            return None
+        Hinv = np.linalg.inv(L).T @ np.linalg.inv(L)
+        return np.array([0.5 * kT * np.sum(Mi * Hinv) for Mi in M])
+
+    s0 = stored(t)
+    if s0 is None or np.any(c_ref + s0 <= 0):
+        return None
+    # per shell, f(t_j) = c_ref + stored(t) - t_j / k_j decreases in t_j: bisection between 0
+    # and k_j (c_ref + stored(0)), a few sweeps over the shells
+    for _ in range(3 if sc.m > 1 else 1):
+        for j in range(sc.m):
+            lo, hi = 0.0, float(k[j] * (c_ref[j] + stored(t)[j]))
+            for _ in range(60):
+                mid = 0.5 * (lo + hi)
+                tt = t.copy()
+                tt[j] = mid
+                sj = stored(tt)
+                if sj is not None and c_ref[j] + sj[j] - mid / k[j] > 0:
+                    lo = mid
+                else:
+                    hi = mid
+            t[j] = 0.5 * (lo + hi)
+    # near the crossover (a mean tension within a width of zero) the bending modes are far from
+    # Gaussian and the Laplace draw at the athermal state with its shell projection is kept
+    if np.any(t / k < TAUT_START_MIN * sc.sigma(kT)):
+        return None
+    H = Hb + sum(ti * Mi for ti, Mi in zip(t, M, strict=True))
+    R = _factor(H, "tensioned bending stiffness")
+    out = np.repeat(q, B, axis=0)
+    out[:, S] += np.linalg.solve(R, np.sqrt(kT) * rng.standard_normal((B, len(S))).T).T
+    if len(F):
+        out = FastEquilibrium(model, F).solve(out)[0]
+    return out
 
 
 def default_start(model, run) -> str:

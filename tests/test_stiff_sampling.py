@@ -240,14 +240,9 @@ def test_the_stiff_filament_matches_the_exact_discrete_theory():
 CASES = [(EA, dim, eps) for EA in (1e7, 1e8, 1e9) for dim in (2, 3) for eps in ("1e-3", "3eps_c0")]
 CASE_IDS = [f"{a:g}-{d}D-{e}" for a, d, e in CASES]
 #: measured acceptances below the issue's floors (dt = 0.01 tau_1: 0.5; dt = 0.1 tau_1: 0.2),
-#: kept as strict expected failures so that a fix shows; see the README's stiff-sampling section
-SHORT = {
-    ("1e+08-3D-1e-3", 0.01): "0.39: the shells' own relaxation lambda_s dt ~ 5 is moderate",
-    ("1e+08-3D-3eps_c0", 0.01): "0.37: taut, the linearised proposal follows the tension",
-    ("1e+09-2D-3eps_c0", 0.01): "0.45: taut, the linearised proposal follows the tension",
-    ("1e+09-3D-3eps_c0", 0.01): "0.15: taut, the linearised proposal follows the tension",
-    ("1e+09-3D-3eps_c0", 0.1): "0.007: taut, the linearised proposal follows the tension",
-}
+#: kept as strict expected failures so that a fix shows (none since the implicit proposal and the
+#: taut start: the lowest, 0.505, is EA L/kT = 1e8, 3D, eps = 1e-3 at dt = 0.01 tau_1)
+SHORT: dict = {}
 
 
 def _eps(EA, eps):

@@ -71,6 +71,36 @@ network at gamma = 1e-3 (17.9 against 6.1 ms per member-step, ``benchmarks/accur
 part D), far more at large strain, where the drag-free DOFs' equilibration inside the
 projection dominates.
 
+Implicit proposal (``proposal: implicit``, or ``auto`` where its pilot accepts more than the
+projected one).  The theta step itself, solved to convergence by Newton's method instead of
+linearised:
+
+.. math:: w(s') \equiv C_{ss}(s' - s) + \Delta t\,\big(\theta\, g(s') + (1 - \theta)\, g(s)\big)
+          = \sqrt{\Delta t}\,\xi, \qquad \xi \sim N\big(0,\ 2kT\,N(s)\big),
+
+from the linearised step (its first iterate), with the Jacobian ``A(s') = C_ss + theta dt
+H(s')`` (:meth:`Metropolis._implicit_solve`).  The noise is explicit in the end point, so
+
+.. math:: \log q(s' \mid s) = -\frac{w^T N(s)^{-1} w}{4 kT \Delta t} - \tfrac12 \log\det N(s)
+          + \log|\det A(s')| ,
+
+the Gaussian at the start and the Jacobian at the end (:meth:`Metropolis._log_q_implicit`).
+The step's equations can have several roots (a buckled filament, a large ``dt``), so a move is
+accepted only if the same solver, from ``s'`` with the reverse noise ``w`` of ``s' -> s``,
+returns to ``s`` (Zappa, Holmes-Cerfon & Goodman 2018); a solve that does not converge is a
+rejection, counted in ``summary["newton_failed"]`` (``["newton_irreversible"]`` for the
+check).  The stiff stretching direction is solved at the end point, where the linearised step
+takes it from the start: a taut filament (every shell anchored, a stored length of a few widths,
+where the projection has no root to put a step onto) accepts 0.72-0.83 of these moves at
+``theta = 1/2`` (the default of this proposal) against 0.26-0.48 projected (EA L/kT = 1e8 and
+1e9, 2D and 3D, dt = 0.01 and 0.1 tau_1).  On a linear model it is the linear proposal (one
+Newton iteration).  Cost: a Newton iteration is one point (fast equilibrium, tangent, factor),
+3-4 per solve, and the reverse solve for the moves that would be accepted: 1.5-3x the projected
+step on the stiff filament.  ``auto`` runs a pilot (:data:`PROPOSAL_PILOT_MEMBERS` members,
+:data:`PROPOSAL_PILOT_STEPS` steps of each proposal from the same burnt-in states, its own
+seeded stream) on models whose shells can be taut (anchored), before any sampling, and keeps
+the proposal that accepts more (``summary["proposal_pilot"]``).
+
 Dynamics: the accepted chain is a discretisation of the overdamped Langevin dynamics whose
 time-step error is that of the proposal (weak order 1, order 2 for linear models at
 ``theta = 1/2``), so time correlations are approximate while every static average is exact.
@@ -115,6 +145,13 @@ SHELL_PILOT_SEED = 20_261_222
 #: the projection solves the shells to this fraction of their thermal widths
 PROJECTION_TOL = 1e-9
 PROJECTION_MAX_ITER = 20
+#: members and steps of the pilot that chooses between the projected and the implicit proposal
+PROPOSAL_PILOT_MEMBERS = 8
+PROPOSAL_PILOT_STEPS = 16
+PROPOSAL_PILOT_SEED = 20_261_223
+#: the implicit proposal's Newton solve stops where its residual is this many noise widths
+IMPLICIT_TOL = 1e-9
+IMPLICIT_MAX_ITER = 25
 #: the reverse projection must return to the start within this fraction of the move
 REVERSE_TOL = 1e-6
 #: a shell anchored at both ends is projected while its stored length exceeds this many widths
@@ -146,6 +183,7 @@ class _Point:
     GWinv: np.ndarray | None = None  # (B, m, m) (Gs W)^-1
     logdetGW: np.ndarray | None = None  # (B,) log det(Gs W)
     proj: np.ndarray | None = None  # (B,) bool: the projection is defined at this state
+    theta: np.ndarray | None = None  # (B,) the theta of A and N here (1/2 where N is not PD)
 
     def take(self, other: _Point, acc: np.ndarray) -> _Point:
         """This point with the members ``acc`` replaced by those of ``other``."""
@@ -176,6 +214,7 @@ class _Point:
             GWinv=mix(self.GWinv, other.GWinv),
             logdetGW=mix(self.logdetGW, other.logdetGW),
             proj=mix(self.proj, other.proj),
+            theta=mix(self.theta, other.theta),
         )
 
 
@@ -218,11 +257,12 @@ class Metropolis(Integrator):
                 "model.bath (a temperature); at zero temperature use integrator implicit "
                 "(relaxation dynamics) or `femld solve` (static equilibrium)"
             )
-        if proposal not in ("auto", "linear", "projected"):
+        if proposal not in ("auto", "linear", "projected", "implicit"):
             raise ModelError(
-                f"integrator.proposal = {proposal!r}; use 'auto' (projected where the model has "
-                "stiff stretching shells, linear otherwise), 'linear' (the linearised implicit "
-                "step) or 'projected' (the step put back onto the stiff shells)"
+                f"integrator.proposal = {proposal!r}; use 'auto' (projected or implicit, by a "
+                "pilot, where the model has stiff stretching shells, linear otherwise), 'linear' "
+                "(the linearised implicit step), 'projected' (the step put back onto the stiff "
+                "shells) or 'implicit' (the nonlinear implicit step solved by Newton's method)"
             )
         super().__init__(model, dt, theta=theta, proposal=proposal)
         n = model.n_red
@@ -232,8 +272,9 @@ class Metropolis(Integrator):
         self.fast, self.slow = fast, slow
         ns = len(slow)
         self.dense = ns <= self.DENSE_MAX
+        theta_given = theta
         if theta is None:  # the better-mixing proposal wherever it can be formed
-            theta = 1.0 if self.dense else 0.5
+            theta = 0.5 if proposal == "implicit" or not self.dense else 1.0
         if isinstance(theta, bool) or not (
             isinstance(theta, int | float) and 0.5 <= float(theta) <= 1.0
         ):
@@ -300,8 +341,21 @@ class Metropolis(Integrator):
                 "linear proposal is exact and accepts every move already; use proposal: auto or "
                 "linear"
             )
-        if self.nonlinear and proposal != "linear":
+        #: the acceptances of the proposal pilot that chose between the projected and the
+        #: implicit proposal (``proposal: auto`` on stiff models), or None
+        self.proposal_pilot = None
+        if proposal == "implicit":
+            if not self.nonlinear:
+                raise ModelError(
+                    "integrator.proposal = implicit solves the nonlinear implicit step to "
+                    "convergence, but this model is linear (no material.EA): its linear proposal "
+                    "is that step already and accepts every move; use proposal: auto or linear"
+                )
+            self.proposal = "implicit"
+        elif self.nonlinear and proposal != "linear":
             self._setup_projection(proposal)
+            if proposal == "auto" and self.proposal == "projected":
+                self._choose_proposal(theta_given)
 
     # -- description -------------------------------------------------------------------------------
     def stability_limit(self) -> None:
@@ -318,6 +372,18 @@ class Metropolis(Integrator):
                 f"proposal: projected onto {self._stretch.m} stretching shell(s) (shell ratio "
                 f"{self.shell_ratio:.3g}: the linearised step would leave them by that many "
                 "thermal widths)"
+            )
+        elif self.proposal == "implicit":
+            why = ""
+            if self.proposal_pilot is not None:
+                a = self.proposal_pilot
+                why = (
+                    f" (pilot acceptance {a['implicit']:.2f} against {a['projected']:.2f} "
+                    "projected)"
+                )
+            lines.append(
+                f"proposal: implicit (the theta = {self.theta:g} step solved by Newton's method, "
+                f"reverse-checked){why}"
             )
         elif self.linear_reason is not None:
             lines.append(f"proposal: linear ({self.linear_reason})")
@@ -376,6 +442,43 @@ class Metropolis(Integrator):
             )
             return
         self.proposal = "projected"
+
+    def _choose_proposal(self, theta_given: float | None) -> None:
+        """``proposal: auto`` on a model with thin shells: the projected proposal or the
+        implicit one (theta = 1/2 unless the scene gives theta), whichever accepts more in a
+        short pilot from an equilibrium start (:func:`pilot_acceptance`, its own seeded
+        stream).  The projected one wins where the shells are thin against their stored length
+        (a buckled stiff filament); the implicit one where the stored length is a few widths
+        (a taut filament, whose states the projection cannot put back onto the shells).  The
+        choice is made once, before any sampling, so the chain is exact either way."""
+        from ..start import equilibrium_start
+
+        if not np.any(self._stretch.anchored):
+            return  # no shell can be taut: the projection reaches every state
+        th_i = 0.5 if theta_given is None else theta_given
+        n, m = PROPOSAL_PILOT_STEPS, PROPOSAL_PILOT_MEMBERS
+        seq = np.random.SeedSequence(PROPOSAL_PILOT_SEED)
+        rng = np.random.Generator(np.random.PCG64(seq))
+        # the equilibrium start of a taut filament is not its equilibrium (its stored length
+        # is a few widths, not the Laplace draw's): a burn-in first, with the implicit proposal,
+        # then both proposals from the same states with the same stream
+        q = equilibrium_start(self.model, m, rng)
+        burn = Metropolis(self.model, self.dt, theta=th_i, proposal="implicit")
+        with np.errstate(all="ignore"):
+            q = burn.advance(State(q=q, t=0.0, step=0, rng=rng), n).q
+            acc = {}
+            for prop, th in (("projected", theta_given), ("implicit", th_i)):
+                integ = Metropolis(self.model, self.dt, theta=th, proposal=prop)
+                r = np.random.Generator(np.random.PCG64(seq.spawn(1)[0]))
+                st = integ.advance(State(q=q.copy(), t=0.0, step=0, rng=r), n)
+                acc[prop] = float(st.accepted.mean() / n)
+        self.proposal_pilot = acc
+        a_p, a_i = acc["projected"], acc["implicit"]
+        if a_i > a_p:
+            self.proposal = "implicit"
+            self._stretch = None
+            self.theta = float(th_i)
+            self.state_noise = self.theta > 0.5
 
     def _shell_pilot(self) -> float:
         r"""``(sum_j rho_j^2)^(1/2)``, ``rho_j = |<c_j(q + d) - c_j(q) - Gs_j d>| / sigma_j``: how
@@ -515,10 +618,20 @@ class Metropolis(Integrator):
             if self._constant is None:
                 K = self.model.K.toarray()[None] if self.dense else q[:1]
                 self._constant = self._operators(K)
-            A, fac, logdetA, ok, LN, logdetN, _ = self._constant
+            A, fac, logdetA, ok, LN, logdetN, _, th_b = self._constant
             rep = lambda a: None if a is None else np.repeat(a, B, axis=0)  # noqa: E731
             return _Point(
-                q, E, g, rep(logdetA), rep(logdetN), rep(ok) & good, fac, A, rep(LN), None
+                q,
+                E,
+                g,
+                rep(logdetA),
+                rep(logdetN),
+                rep(ok) & good,
+                fac,
+                A,
+                rep(LN),
+                None,
+                theta=rep(th_b),
             )
         projected = None
         if self._stretch is not None:
@@ -534,8 +647,8 @@ class Metropolis(Integrator):
             if project is not None:  # the shell pilot asks for the Gauss-Newton operator
                 projected = np.full(len(q), bool(project))
         H = self._schur(q, projected) if self.dense else q
-        A, fac, logdetA, ok, LN, logdetN, da = self._operators(H)
-        p = _Point(q, E, g, logdetA, logdetN, ok & good, fac, A, LN, da)
+        A, fac, logdetA, ok, LN, logdetN, da, th_b = self._operators(H)
+        p = _Point(q, E, g, logdetA, logdetN, ok & good, fac, A, LN, da, theta=th_b)
         if self._stretch is not None:
             p.c = c
             self._shell_fields(p, xe, projected)
@@ -583,7 +696,7 @@ class Metropolis(Integrator):
         th, dt = self.theta, self.dt
         if not self.dense:
             A, fac, logdetA, ok = self._factor_sparse(H)
-            return A, fac, logdetA, ok, None, np.zeros(len(logdetA)), None
+            return A, fac, logdetA, ok, None, np.zeros(len(logdetA)), None, np.full(len(ok), th)
         da = None
         if isinstance(H, tuple):
             H, da = H
@@ -606,7 +719,7 @@ class Metropolis(Integrator):
             logdetN = 2.0 * np.sum(np.log(np.diagonal(LN, axis1=1, axis2=2)), axis=1)
         A = self._Css + (th_b * dt)[:, None, None] * H
         fac, logdetA, ok = self._factor_dense(A)
-        return A, fac, logdetA, ok, LN, logdetN, da
+        return A, fac, logdetA, ok, LN, logdetN, da, th_b
 
     def _factor_sparse(self, q: np.ndarray):
         """Sparse LU of the bordered matrix ``[[C_ss + th dt K_ss, th dt K_sf], [K_fs, K_ff]]``
@@ -742,7 +855,8 @@ class Metropolis(Integrator):
         B = state.q.shape[0]
         extra = dict(state.extra)
         projected = self._stretch is not None
-        if projected:
+        implicit = self.proposal == "implicit"
+        if projected or implicit:
             failed = np.array(extra.get(self.FAILED_KEY, np.zeros(B, np.int64)), np.int64)
             irreversible = np.array(
                 extra.get(self.IRREVERSIBLE_KEY, np.zeros(B, np.int64)), np.int64
@@ -767,6 +881,20 @@ class Metropolis(Integrator):
                 failed += ~moved
                 irreversible += acc & ~back
                 acc &= back
+            elif implicit:
+                with np.errstate(all="ignore"):
+                    new, conv = self._implicit_solve(cur, xi, ds, da)
+                    fwd, _ = self._log_q_implicit(cur, new)
+                    rev, w_r = self._log_q_implicit(new, cur)
+                    log_alpha = -(new.E - cur.E) / kT + rev - fwd
+                    acc = new.ok & conv & np.isfinite(log_alpha) & (np.log(u) < log_alpha)
+                    # the step from the proposal with the reverse noise must be solved back to
+                    # the start (the step's equations can have several roots): checked for the
+                    # moves that would be accepted
+                    back = self._implicit_returns(new, w_r, cur, acc)
+                failed += ~conv
+                irreversible += acc & ~back
+                acc &= back
             else:
                 qp = cur.q.copy()
                 qp[:, S] += ds
@@ -788,7 +916,7 @@ class Metropolis(Integrator):
                 cur = cur.take(new, acc)
                 accepted += acc
         self._last = cur
-        if projected:
+        if projected or implicit:
             extra[self.FAILED_KEY] = failed
             extra[self.IRREVERSIBLE_KEY] = irreversible
         return State(
@@ -801,8 +929,9 @@ class Metropolis(Integrator):
         )
 
     # -- the projected proposal -------------------------------------------------------------------
-    #: :attr:`State.extra` keys of the per-member counts of proposals whose projection failed
-    #: (no root found: rejected) and of moves rejected by the reversibility check
+    #: :attr:`State.extra` keys of the per-member counts of proposals whose projection (or, with
+    #: the implicit proposal, whose Newton solve) failed (no root found: rejected) and of moves
+    #: rejected by the reversibility check
     FAILED_KEY = "metropolis_projection_failed"
     IRREVERSIBLE_KEY = "metropolis_projection_irreversible"
 
@@ -890,19 +1019,116 @@ class Metropolis(Integrator):
         out[todo] = conv & (dist <= REVERSE_TOL * size)
         return out
 
+    # -- the implicit proposal ---------------------------------------------------------------------
+    def _residual_w(self, frm: _Point, to_q: np.ndarray, to_g: np.ndarray) -> np.ndarray:
+        r"""``w = C (s' - s) + dt (theta g(s') + (1 - theta) g(s))``: the noise ``sqrt(dt) xi``
+        that the theta step from ``frm`` (its own theta) solves to ``s'``."""
+        S, dt = self.slow, self.dt
+        th = frm.theta[:, None]
+        D = to_q[:, S] - frm.q[:, S]
+        CD = D @ self._Css.T if self.dense else (self._Css @ D.T).T
+        return CD + dt * (th * to_g + (1.0 - th) * frm.g)
+
+    def _implicit_solve(self, cur: _Point, xi: np.ndarray, ds: np.ndarray, da):
+        r"""Solve the theta step from ``cur`` with the noise ``xi`` to convergence.
+
+        Newton's method on ``R(s') = C (s' - s) + dt (theta g(s') + (1 - theta) g(s)) - xi``
+        with the Jacobian ``A(s') = C + theta dt H(s')``, from the linearised step ``ds``
+        (``da`` its fast response), the drag-free DOFs re-equilibrated at every iterate.
+        Converged where ``|R|`` in the norm of the noise, ``(R^T N^-1 R / 2 kT)^(1/2)``, is below
+        :data:`IMPLICIT_TOL`, within :data:`IMPLICIT_MAX_ITER` iterations.  Every iterate
+        evaluates the whole batch (a converged member at its converged state, which repeats its
+        point bit for bit), so a member's result does not depend on the others.  Returns the
+        point at the solutions and which members converged."""
+        S, F = self.slow, self.fast
+        q = cur.q.copy()
+        q[:, S] += ds
+        if da is not None:
+            q[:, F] += da
+        B = q.shape[0]
+        conv = np.zeros(B, bool)
+        settled = np.zeros(B, bool)
+        new = None
+        for it in range(IMPLICIT_MAX_ITER + 1):
+            p = self._point(q)
+            new = p if new is None else new.take(p, ~settled)
+            R = self._residual_w(cur, p.q, p.g) - xi
+            size = np.sqrt(np.maximum(self._noise_quadratic(cur, R), 0.0))
+            now = ~settled & p.ok & (size <= IMPLICIT_TOL)
+            conv |= now
+            settled |= now | ~p.ok | ~np.isfinite(size)
+            if settled.all() or it == IMPLICIT_MAX_ITER:
+                break
+            dq, dqa = self._solve(self._jacobian_point(p, cur.theta), R)
+            todo = ~settled
+            q = p.q.copy()
+            q[np.ix_(todo, S)] -= dq[todo]
+            if dqa is not None:
+                q[np.ix_(todo, F)] -= dqa[todo]
+        return new, conv
+
+    def _jacobian_point(self, p: _Point, theta: np.ndarray) -> _Point:
+        """``p`` with its ``A`` formed at ``theta`` (per member) where its own differs (a state
+        whose noise matrix is not positive definite runs theta = 1/2; the step from a state
+        that does not is solved with that state's theta)."""
+        diff = p.theta != theta
+        if not diff.any() or not self.dense:
+            return p
+        H = (p.A - self._Css) / (p.theta * self.dt)[:, None, None]
+        A = self._Css + (theta * self.dt)[:, None, None] * H
+        fac, logdet, ok = self._factor_dense(A)
+        out = _Point(**vars(p))
+        out.A, out.fac, out.logdetA, out.ok = A, fac, logdet, ok & p.ok
+        out.theta = theta
+        return out
+
+    def _log_q_implicit(self, frm: _Point, to: _Point) -> tuple[np.ndarray, np.ndarray]:
+        r"""Log density of the implicit proposal ``frm -> to`` (up to a constant common to both
+        directions), and the noise ``w`` it took.
+
+        The noise is explicit in the end point, ``w(s') = C (s' - s) + dt (theta g(s') +
+        (1 - theta) g(s))``, so ``p(s' | s) = phi_N(s)(w) |det A(s')|`` with ``A(s') = C +
+        theta dt H(s')`` the Jacobian ``dw/ds'``: the Gaussian of the noise at ``s`` and the
+        determinant at ``s'``."""
+        w = self._residual_w(frm, to.q, to.g)
+        J = self._jacobian_point(to, frm.theta)
+        lq = -0.5 * self._noise_quadratic(frm, w) / self.dt - 0.5 * frm.logdetN + J.logdetA
+        return np.where(J.ok, lq, -np.inf), w
+
+    def _implicit_returns(self, new: _Point, w_r: np.ndarray, cur: _Point, which: np.ndarray):
+        """Whether the implicit step from ``new`` with the reverse noise ``w_r`` is solved to
+        ``cur`` (checked for the members ``which``; True elsewhere)."""
+        out = np.ones(len(which), bool)
+        todo = np.flatnonzero(which)
+        if todo.size == 0:
+            return out
+        sub = _Point(**{k: _rows(v, todo) for k, v in vars(new).items()})
+        xi = w_r[todo]
+        ds, da = self._solve(sub, xi - self.dt * sub.g)
+        back, conv = self._implicit_solve(sub, xi, ds, da)
+        S = self.slow
+        dist = np.abs(back.q[:, S] - cur.q[todo][:, S]).max(axis=1)
+        size = np.abs(new.q[todo][:, S] - cur.q[todo][:, S]).max(axis=1)
+        out[todo] = conv & (dist <= REVERSE_TOL * size)
+        return out
+
     def summary_items(self, state: State) -> dict:
         """What the run summary reports of the sampler: the proposal, the shell pilot's ratio
         and, with the projected proposal, the counts of failed and irreversible projections."""
         out = {"proposal": self.proposal}
         if self.shell_ratio is not None:
             out["shell_ratio"] = self.shell_ratio
-        if self.proposal == "projected":
+        if self.proposal_pilot is not None:
+            out["proposal_pilot"] = dict(self.proposal_pilot)
+        if self.proposal in ("projected", "implicit"):
+            # the projection's or the implicit step's Newton solve
+            what = "projection" if self.proposal == "projected" else "newton"
             f = state.extra.get(self.FAILED_KEY)
             i = state.extra.get(self.IRREVERSIBLE_KEY)
             n = max(1, int(state.step) * int(state.q.shape[0]))
-            out["projection_failed"] = 0 if f is None else int(np.sum(f))
-            out["projection_irreversible"] = 0 if i is None else int(np.sum(i))
-            out["projection_failed_fraction"] = out["projection_failed"] / n
+            out[f"{what}_failed"] = 0 if f is None else int(np.sum(f))
+            out[f"{what}_irreversible"] = 0 if i is None else int(np.sum(i))
+            out[f"{what}_failed_fraction"] = out[f"{what}_failed"] / n
         return out
 
 
@@ -919,7 +1145,13 @@ def _rows(a, idx):
 
 
 def pilot_acceptance(
-    model, dt: float, theta: float | None = None, ensemble: int = 4, steps: int = 20, seed=12345
+    model,
+    dt: float,
+    theta: float | None = None,
+    ensemble: int = 4,
+    steps: int = 20,
+    seed=12345,
+    proposal: str = "auto",
 ) -> float:
     """Acceptance of ``ensemble`` chains of ``steps`` proposals at ``dt`` from an equilibrium
     start (:func:`femld.start.equilibrium_start`): what a run at that ``dt`` will accept, for a
@@ -928,7 +1160,9 @@ def pilot_acceptance(
 
     rng = np.random.Generator(np.random.PCG64(np.random.SeedSequence(seed)))
     q0 = equilibrium_start(model, ensemble, rng)
-    st = Metropolis(model, dt, theta=theta).advance(State(q=q0, t=0.0, step=0, rng=rng), steps)
+    integ = Metropolis(model, dt, theta=theta, proposal=proposal)
+    with np.errstate(all="ignore"):
+        st = integ.advance(State(q=q0, t=0.0, step=0, rng=rng), steps)
     return float(st.accepted.mean() / st.step)
 
 
