@@ -342,11 +342,60 @@ def test_a_checkpointed_run_resumes_bitwise():
     assert r.result.summary["projection_failed"] == ref.summary["projection_failed"]
 
 
+def test_the_implicit_proposal_counts_and_splits_bitwise():
+    """The taut filament (3D, EA L/kT = 1e9, eps = 3 eps_c0, where the projection has no root
+    for most steps): ``auto`` picks the implicit proposal by its pilot, the summary gives the
+    pilot and the Newton counts, and a run split anywhere repeats the uninterrupted one bit for
+    bit (the reverse solves included)."""
+    sc = stiff_scene(1e9, 3 * eps_c0(1e9), 3, dt=0.1, t=2.0, ensemble=3)
+    model = sc.compile()
+    sim = build_simulation(sc, model)
+    assert sim.integrator.proposal == "implicit" and sim.integrator.theta == 0.5
+    pil = sim.integrator.proposal_pilot
+    assert pil["implicit"] > pil["projected"], pil
+    st0 = sim.initial_state()
+    dt = sc.integrator.dt
+
+    def fresh():  # the pilot's choice without running the pilot again
+        return Metropolis(model, dt, proposal="implicit")
+
+    whole = fresh().advance(copy_state(st0), 12)
+    for split in (1, 7):
+        half = fresh().advance(copy_state(st0), split)
+        again = fresh().advance(half, 12 - split)
+        assert again.q.tobytes() == whole.q.tobytes()
+        assert again.accepted.tobytes() == whole.accepted.tobytes()
+        for key in (Metropolis.FAILED_KEY, Metropolis.IRREVERSIBLE_KEY):
+            assert again.extra[key].tobytes() == whole.extra[key].tobytes()
+    s = sim.run().summary
+    assert s["proposal"] == "implicit" and s["proposal_pilot"] == pil
+    for key in ("newton_failed", "newton_irreversible", "newton_failed_fraction"):
+        assert key in s
+    assert s["acceptance"] >= 0.5, s["acceptance"]
+
+
+def test_the_implicit_proposal_on_a_linear_model_is_refused():
+    d = stiff_scene(1e9, 1e-3).model_dump()
+    for fil in d["model"]["filaments"]:
+        fil["material"].pop("EA")
+    d["model"]["supports"] = d["model"]["supports"][:1] + [
+        {"type": "hinge", "filament": "f1", "at": "end"}
+    ]
+    d["model"]["element_options"] = {}
+    d["observe"] = ["midpoint_w2"]
+    d["integrator"]["proposal"] = "implicit"
+    with pytest.raises(ModelError, match="proposal = implicit"):
+        femld.run_scene(femld.Scene.model_validate(d))
+
+
 # -- the start ------------------------------------------------------------------------------------
 def test_a_taut_filament_starts_near_its_tension():
     """eps = 3 eps_c0 at EA L/kT = 1e9: the Laplace draws about the athermal equilibrium store
-    ~1e-3 of length against a shell at 3e-6 and start at hundreds of Euler loads of tension;
-    projected onto the shells they start within a few thermal tension widths of it."""
+    ~1e-3 of length against a shell at 3e-6 and start at hundreds of Euler loads of tension
+    (and put onto the shells' widths about the athermal state, with almost no stored length
+    and no tension).  The mean-field tensioned Gaussian (:func:`femld.start._taut_start`)
+    starts them at the thermal tension: the members' mean within 1.5 thermal tension widths of
+    the exact discrete theory, every member within 4."""
     from femld.observables import compile_observables, evaluate
     from femld.scene import ObservableSpec
     from femld.start import initial_states
@@ -357,7 +406,9 @@ def test_a_taut_filament_starts_near_its_tension():
     (F,) = compile_observables(model, [ObservableSpec(name="axial_force")])
     f = evaluate(model, [F], model.full(q))["axial_force"]
     width = np.sqrt(KT * 1e9 / L)  # thermal tension fluctuation (kT EA / L)^(1/2)
-    assert np.all(np.abs(f - theory(1e9, 3 * eps_c0(1e9), 2)) < 5 * width), f / F_C
+    th = theory(1e9, 3 * eps_c0(1e9), 2)
+    assert abs(f.mean() - th) < 1.5 * width, (f.mean() - th) / width
+    assert np.all(np.abs(f - th) < 4 * width), (f - th) / width
 
 
 def test_validate_describes_the_stiff_filament():

@@ -1053,7 +1053,7 @@ class Metropolis(Integrator):
             p = self._point(q)
             new = p if new is None else new.take(p, ~settled)
             R = self._residual_w(cur, p.q, p.g) - xi
-            size = np.sqrt(np.maximum(self._noise_quadratic(cur, R), 0.0))
+            size = np.sqrt(np.maximum(self._noise_quadratic(cur, R), 0.0) / self.dt)
             now = ~settled & p.ok & (size <= IMPLICIT_TOL)
             conv |= now
             settled |= now | ~p.ok | ~np.isfinite(size)
