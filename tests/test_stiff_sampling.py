@@ -374,6 +374,32 @@ def test_the_implicit_proposal_counts_and_splits_bitwise():
     assert s["acceptance"] >= 0.5, s["acceptance"]
 
 
+def test_the_implicit_proposal_is_the_same_on_the_sparse_path(monkeypatch):
+    """The sparse path (bordered LU of the full tangent, theta = 1/2) solves the same step to
+    the same state and gives the same log Metropolis-Hastings ratio as the dense path (Schur
+    complement), for the same noise, to round-off."""
+    sc = stiff_scene(1e9, 3 * eps_c0(1e9), dt=0.1, t=2.0, ensemble=4)
+    model = sc.compile()
+    q0 = build_simulation(sc, model).initial_state().q
+    out, xi = [], None
+    for dense_max in (Metropolis.DENSE_MAX, 4):
+        monkeypatch.setattr(Metropolis, "DENSE_MAX", dense_max)
+        it = Metropolis(model, sc.integrator.dt, theta=0.5, proposal="implicit")
+        assert it.dense == (dense_max != 4)
+        cur = it._point(q0)
+        if xi is None:
+            z = np.random.default_rng(3).standard_normal((4, it.n_random))
+            xi = np.sqrt(it.dt) * it._noise(cur, z)
+        ds, da = it._solve(cur, xi - it.dt * cur.g)
+        new, conv = it._implicit_solve(cur, xi, ds, da)
+        fwd, _ = it._log_q_implicit(cur, new)
+        rev, w = it._log_q_implicit(new, cur)
+        assert conv.all() and it._implicit_returns(new, w, cur, np.ones(4, bool)).all()
+        out.append((new.q, rev - fwd - (new.E - cur.E) / KT))
+    assert np.abs(out[0][0] - out[1][0]).max() < 1e-12 * np.abs(out[0][0]).max()
+    assert np.abs(out[0][1] - out[1][1]).max() < 1e-9, out[0][1] - out[1][1]
+
+
 def test_the_implicit_proposal_on_a_linear_model_is_refused():
     d = stiff_scene(1e9, 1e-3).model_dump()
     for fil in d["model"]["filaments"]:
