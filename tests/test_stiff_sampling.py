@@ -400,20 +400,6 @@ def test_the_implicit_proposal_is_the_same_on_the_sparse_path(monkeypatch):
     assert np.abs(out[0][1] - out[1][1]).max() < 1e-9, out[0][1] - out[1][1]
 
 
-def test_the_implicit_proposal_on_a_linear_model_is_refused():
-    d = stiff_scene(1e9, 1e-3).model_dump()
-    for fil in d["model"]["filaments"]:
-        fil["material"].pop("EA")
-    d["model"]["supports"] = d["model"]["supports"][:1] + [
-        {"type": "hinge", "filament": "f1", "at": "end"}
-    ]
-    d["model"]["element_options"] = {}
-    d["observe"] = ["midpoint_w2"]
-    d["integrator"]["proposal"] = "implicit"
-    with pytest.raises(ModelError, match="proposal = implicit"):
-        femld.run_scene(femld.Scene.model_validate(d))
-
-
 # -- the start ------------------------------------------------------------------------------------
 def test_a_taut_filament_starts_near_its_tension():
     """eps = 3 eps_c0 at EA L/kT = 1e9: the Laplace draws about the athermal equilibrium store
@@ -449,7 +435,13 @@ def test_validate_describes_the_stiff_filament():
 
 
 # -- bad input ------------------------------------------------------------------------------------
-def test_projected_proposal_without_stretching_is_refused():
+@pytest.mark.parametrize(
+    ("proposal", "match"),
+    [("projected", "proposal = projected"), ("implicit", "proposal = implicit")],
+)
+def test_a_stiff_proposal_without_stretching_is_refused(proposal, match):
+    """A linear model (no EA): its linear proposal is exact and accepts every move, and the
+    projected and implicit proposals are refused with a message naming the option."""
     d = stiff_scene(1e9, 1e-3).model_dump()
     for fil in d["model"]["filaments"]:
         fil["material"].pop("EA")
@@ -458,8 +450,8 @@ def test_projected_proposal_without_stretching_is_refused():
     ]
     d["model"]["element_options"] = {}
     d["observe"] = ["midpoint_w2"]
-    d["integrator"]["proposal"] = "projected"
-    with pytest.raises(ModelError, match="proposal"):
+    d["integrator"]["proposal"] = proposal
+    with pytest.raises(ModelError, match=match):
         femld.run_scene(femld.Scene.model_validate(d))
 
 

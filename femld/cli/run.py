@@ -52,7 +52,14 @@ def cmd_run(args) -> int:
         s = res.summary
         print(f"{s['steps']} steps x ensemble {s['ensemble']} in {s['wall_s']:.2f} s")
         if "acceptance" in s:
-            print(f"  acceptance: {s['acceptance']:.3f} (Metropolis; exact equilibrium)")
+            prop = f", {s['proposal']} proposal" if "proposal" in s else ""
+            print(f"  acceptance: {s['acceptance']:.3f} (Metropolis{prop}; exact equilibrium)")
+            for what in ("projection", "newton"):
+                if s.get(f"{what}_failed") or s.get(f"{what}_irreversible"):
+                    print(
+                        f"  {what}: {s[f'{what}_failed']} solves failed, "
+                        f"{s[f'{what}_irreversible']} did not return (rejected)"
+                    )
         _print_obs(s)
         print(f"summary: {dest}")
     return 0
