@@ -1,4 +1,4 @@
-"""The linear-solver backends on the implicit step's matrices: SuperLU against PARDISO.
+"""The linear-solver backends on the implicit step's matrices: SuperLU, qdldl and PARDISO.
 
 For the 3D welded networks of ``bench_periodic.py`` (cubes of side 1.5 and 2 L) the script
 times, on one thread:
@@ -6,9 +6,9 @@ times, on one thread:
 * the step's matrix ``C + diag(w) K_t`` scattered into its fixed layout
   (``TangentAssembler.shifted_sparse``) against the sparse sum it replaces;
 * one factorisation through ``femld.linalg.PatternSolver`` (with its backward-error check) per
-  backend, the first (with PARDISO's analysis) apart from the later ones;
+  backend, the first (with PARDISO's or qdldl's analysis) apart from the later ones;
 * whole implicit member-steps (theta = 1, 2 members, 8 steps) per backend, and how far apart
-  the two backends' states are at the end.
+  the backends' states are at the end (largest difference to SuperLU's, relative).
 
 PARDISO needs the extra ``femld[mkl]``; without it only SuperLU's rows are printed.
 
@@ -31,7 +31,7 @@ from threadpoolctl import threadpool_limits
 from femld.api import build_integrator
 from femld.assembly import TangentAssembler
 from femld.integrators.base import State
-from femld.linalg import PatternSolver, pardiso_available
+from femld.linalg import PatternSolver, pardiso_available, qdldl_available
 from femld.model import Model
 from femld.scene import IntegratorSpec, SolverSpec
 
@@ -58,9 +58,9 @@ def one_size(box: float, backends: list[str]) -> list[dict]:
     for backend in backends:
         ps = PatternSolver(backend)
         t0 = time.perf_counter()
-        ps.factor(A)
+        ps.factor(A, row_scale=w)
         first = time.perf_counter() - t0
-        later = best(lambda ps=ps: ps.factor(A * 1.0))
+        later = best(lambda ps=ps: ps.factor(A * 1.0, row_scale=w))
         integ = build_integrator(
             model, IntegratorSpec(type="implicit", dt=1e-5, theta=1.0), SolverSpec(backend=backend)
         )
@@ -82,9 +82,9 @@ def one_size(box: float, backends: list[str]) -> list[dict]:
                 "member_step_ms": 1e3 * step,
             }
         )
-    if len(ends) == 2:
-        a, b = ends.values()
-        diff = float(np.abs(a - b).max() / np.abs(a).max())
+    if len(ends) > 1:
+        a = ends["sparse-lu"]
+        diff = max(float(np.abs(a - b).max() / np.abs(a).max()) for b in ends.values())
         for r in rows:
             r["backends_apart"] = diff
     return rows
@@ -95,9 +95,10 @@ def main(argv=None) -> None:
     ap.add_argument("--sizes", default="1.5,2.0", help="cube sides [L] of the networks")
     ap.add_argument("--csv", default=None, help="write the rows to this CSV file")
     args = ap.parse_args(argv)
-    backends = ["sparse-lu"] + (["pardiso"] if pardiso_available() else [])
-    if len(backends) == 1:
-        print("PARDISO is not installed (pip install femld[mkl]): SuperLU only")
+    backends = ["sparse-lu"] + (["qdldl"] if qdldl_available() else [])
+    backends += ["pardiso"] if pardiso_available() else []
+    if not pardiso_available():
+        print("PARDISO is not installed (pip install femld[mkl]): no PARDISO rows")
     rows = []
     with threadpool_limits(limits=1):
         for box in map(float, args.sizes.split(",")):

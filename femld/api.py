@@ -257,12 +257,13 @@ def _validate_lines(scene: Scene, model, say) -> list[str]:
         integ = build_integrator(model, scene.integrator, scene.solver)
         lines += integ.describe()
         if integ.sparse_factorisations():
-            from .linalg import pardiso_available, resolve_backend
+            from .linalg import pardiso_available, qdldl_available, resolve_backend
 
             have = "installed" if pardiso_available() else "not installed: pip install femld[mkl]"
+            qd = "installed" if qdldl_available() else "not installed"
             lines.append(
                 f"linear solver: {resolve_backend(integ.linear_solver, model.n_red)} "
-                f"(solver.backend = {integ.linear_solver}; PARDISO {have})"
+                f"(solver.backend = {integ.linear_solver}; PARDISO {have}; qdldl {qd})"
             )
         if scene.run is not None:
             from .resources import available_memory, check_run_memory, fmt_bytes

@@ -641,14 +641,16 @@ class SolverSpec(_Frozen):
     ``solver: {backend: auto}``.
 
     ``auto`` (default): Intel MKL PARDISO where the extra ``femld[mkl]`` is installed and the
-    system has at least :data:`femld.linalg.PARDISO_MIN` unknowns, SuperLU otherwise;
-    ``sparse-lu``: SuperLU always; ``pardiso``: PARDISO (refused where it is not installed).
-    PARDISO analyses the run's one sparsity pattern once and refactorises numerically after
-    (31 ms against SuperLU's 104 ms on a 23 382-DOF network); results agree to the
+    system has at least :data:`femld.linalg.PARDISO_MIN` unknowns, else qdldl (an LDL^T with
+    the ordering kept between refactorisations) from :data:`femld.linalg.SMALL` unknowns,
+    else SuperLU; ``sparse-lu``: SuperLU always; ``qdldl``, ``pardiso``: that backend
+    (refused where it is not installed).  PARDISO and qdldl analyse the run's one sparsity
+    pattern once and refactorise numerically after (PARDISO 31 ms against SuperLU's 104 ms
+    on a 23 382-DOF network; qdldl: ``benchmarks/bench_solver.py``); results agree to the
     factorisations' rounding, not bitwise, between backends.
     """
 
-    backend: Literal["auto", "sparse-lu", "pardiso"] = "auto"
+    backend: Literal["auto", "sparse-lu", "qdldl", "pardiso"] = "auto"
 
 
 class Scene(_Frozen):

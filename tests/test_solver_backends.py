@@ -10,7 +10,14 @@ import scipy.sparse as sp
 
 import femld
 from femld.cli import main as femld_cli
-from femld.linalg import PARDISO_MIN, PatternSolver, pardiso_available, resolve_backend
+from femld.linalg import (
+    PARDISO_MIN,
+    SMALL,
+    PatternSolver,
+    pardiso_available,
+    qdldl_available,
+    resolve_backend,
+)
 from femld.model import ModelError
 from femld.scene import IntegratorSpec, SolverSpec
 
@@ -22,7 +29,7 @@ def system(n=300, seed=0):
     K = K @ K.T + sp.eye(n) * 5.0
     w = np.where(rng.random(n) < 0.7, 1e-3, 1.0)
     C = sp.diags(np.where(w < 1, 1.0, 0.0))
-    return sp.csr_matrix(C + sp.diags(w) @ K), rng.standard_normal(n)
+    return sp.csr_matrix(C + sp.diags(w) @ K), rng.standard_normal(n), w
 
 
 def thermal_cell():
@@ -41,30 +48,54 @@ def thermal_cell():
 
 def test_the_choice_of_backend():
     assert resolve_backend("sparse-lu", 10**6) == "sparse-lu"
-    assert resolve_backend("auto", PARDISO_MIN - 1) == "sparse-lu"
-    want = "pardiso" if pardiso_available() else "sparse-lu"
+    mid = "qdldl" if qdldl_available() else "sparse-lu"
+    assert resolve_backend("auto", SMALL - 1) == "sparse-lu"
+    assert resolve_backend("auto", PARDISO_MIN - 1) == mid
+    want = "pardiso" if pardiso_available() else mid
     assert resolve_backend("auto", PARDISO_MIN) == want
-    with pytest.raises(ValueError, match="use one of auto, sparse-lu, pardiso"):
+    with pytest.raises(ValueError, match="use one of auto, sparse-lu, qdldl, pardiso"):
         resolve_backend("umfpack", 10)
     if not pardiso_available():
         with pytest.raises(ValueError, match=r"pip install femld\[mkl\]"):
             resolve_backend("pardiso", 10)
 
 
-@pytest.mark.parametrize("backend", ["sparse-lu", "pardiso"])
+@pytest.mark.parametrize("backend", ["sparse-lu", "qdldl", "pardiso"])
 def test_pattern_solver_factors_solve_to_rounding(backend):
     if backend == "pardiso" and not pardiso_available():
         pytest.skip("the extra femld[mkl] is not installed")
+    if backend == "qdldl" and not qdldl_available():
+        pytest.skip("qdldl is not installed")
     ps = PatternSolver(backend)
-    for k in range(3):  # one pattern, three matrices: analysed once (PARDISO)
-        A, b = system(seed=0)
-        A = A + sp.diags(np.full(A.shape[0], 0.1 * k))
-        x = ps.factor(A).solve(b)
+    for k in range(3):  # one pattern, three matrices: analysed once (PARDISO, qdldl)
+        A, b, w = system(seed=0)
+        A = A + sp.diags(w * 0.1 * k)  # C + W (K + 0.1 k I): the same row scaling
+        fac = ps.factor(A, row_scale=w)
+        x = fac.solve(b)
         ref = np.linalg.solve(A.toarray(), b)
         assert np.abs(x - ref).max() < 1e-10 * np.abs(ref).max()
+        X = fac.solve(np.stack([b, 2 * b], axis=1))  # several right-hand sides
+        assert np.abs(X[:, 1] - 2 * ref).max() < 1e-10 * np.abs(ref).max()
     assert ps.backend == backend and ps.counts["fallback"] == 0
-    if backend == "pardiso":
+    if backend != "sparse-lu":
         assert ps.counts == {"analysed": 1, "numeric": 2, "fallback": 0}
+
+
+@pytest.mark.skipif(not qdldl_available(), reason="qdldl is not installed")
+def test_qdldl_hands_what_it_cannot_factor_to_superlu():
+    """qdldl factors the symmetric form only and does not pivot: a row-scaled matrix given
+    without its scaling (asymmetric), and a symmetric indefinite one whose leading pivot is
+    zero, are solved by SuperLU instead (counted), to rounding."""
+    A, b, w = system(seed=1)
+    ps = PatternSolver("qdldl")
+    x = ps.factor(A).solve(b)  # no row_scale: A itself is not symmetric
+    assert ps.counts["fallback"] == 1
+    assert np.abs(A @ x - b).max() < 1e-10 * np.abs(b).max()
+    n = 300
+    J = sp.csr_matrix(np.kron(np.eye(n // 2), np.array([[0.0, 1.0], [1.0, 0.0]])))
+    x = ps.factor(J).solve(b)
+    assert ps.counts["fallback"] == 2
+    assert np.abs(J @ x - b).max() < 1e-10 * np.abs(b).max()
 
 
 def test_the_scene_section_is_checked_before_any_work(tmp_path, capsys):
@@ -94,8 +125,8 @@ def test_the_scene_section_is_checked_before_any_work(tmp_path, capsys):
 
 def test_the_implicit_sparse_path_runs_through_the_pattern_solver():
     """A 694-DOF thermal Mikado cell (sparse path): the step's factorisations go through the
-    integrator's PatternSolver, and sparse-lu named explicitly is the same run bitwise as the
-    default (auto is SuperLU below PARDISO_MIN DOFs or without the extra)."""
+    integrator's PatternSolver, and sparse-lu named explicitly is the same run as the default
+    (bitwise where auto is SuperLU, to rounding where it is qdldl)."""
     from femld.api import build_integrator
     from femld.integrators.base import State
 
@@ -115,6 +146,8 @@ def test_the_implicit_sparse_path_runs_through_the_pattern_solver():
         )
     if resolve_backend("auto", model.n_red) == "sparse-lu":
         assert np.array_equal(out[0], out[1])
+    else:  # qdldl: the same steps to the factorisations' rounding
+        assert np.abs(out[0] - out[1]).max() < 1e-10 * np.abs(out[1]).max()
     with pytest.raises(ModelError, match="metropolis"):
         build_integrator(
             model, IntegratorSpec(type="metropolis", dt=1e-6), SolverSpec(backend="sparse-lu")

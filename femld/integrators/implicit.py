@@ -414,7 +414,7 @@ class Implicit(Integrator):
             self._shared_lu = ("dense", sla.lu_factor(A))
         else:
             A = self._ta.shifted_sparse(qm, self._C, w)[0]
-            self._shared_lu = ("sparse", self.pattern_solver().factor(A))
+            self._shared_lu = ("sparse", self.pattern_solver().factor(A, row_scale=w))
         self._shared_step = step
 
     def _solve_shared(self, rhs: np.ndarray) -> np.ndarray:
@@ -476,7 +476,7 @@ class Implicit(Integrator):
                 ps = self.pattern_solver()
                 dq = np.stack(
                     [
-                        ps.factor(A).solve(rhs[b])
+                        ps.factor(A, row_scale=w).solve(rhs[b])
                         for b, A in enumerate(self._ta.shifted_sparse(q, self._C, w))
                     ]
                 )
@@ -522,7 +522,9 @@ class Implicit(Integrator):
             return -np.linalg.solve(A, G[todo][..., None])[..., 0]
         ps = self.pattern_solver()
         mats = self._ta.shifted_sparse(q[todo], self._C, w, shift[todo])
-        return np.stack([-ps.factor(A).solve(G[b]) for b, A in zip(todo, mats, strict=True)])
+        return np.stack(
+            [-ps.factor(A, row_scale=w).solve(G[b]) for b, A in zip(todo, mats, strict=True)]
+        )
 
     def _newton(self, q0: np.ndarray, r: np.ndarray, rhs: np.ndarray, step: int) -> np.ndarray:
         r"""One backward-Euler step ``C (q - q0) = W r(q) + b`` solved to convergence.

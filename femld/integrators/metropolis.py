@@ -119,6 +119,7 @@ factorise ``A`` once.  The proposal noise is the consistent noise ``2 kT C`` wha
 
 from __future__ import annotations
 
+import weakref
 from dataclasses import dataclass
 from typing import ClassVar
 
@@ -133,6 +134,9 @@ from ..noise import noise_generator
 from .base import Integrator, State
 
 __all__ = ["Metropolis", "pilot_dt", "pilot_acceptance", "TARGET_ACCEPTANCE"]
+
+#: the proposal pilots' acceptances per model and ``(dt, theta)`` (:meth:`_choose_proposal`)
+_PILOTS: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()
 
 #: acceptance rate that :func:`pilot_dt` aims for
 TARGET_ACCEPTANCE = 0.6
@@ -450,12 +454,29 @@ class Metropolis(Integrator):
         stream).  The projected one wins where the shells are thin against their stored length
         (a buckled stiff filament); the implicit one where the stored length is a few widths
         (a taut filament, whose states the projection cannot put back onto the shells).  The
-        choice is made once, before any sampling, so the chain is exact either way."""
-        from ..start import equilibrium_start
-
+        choice is made once, before any sampling, so the chain is exact either way (and kept
+        per model, ``dt`` and ``theta``: a rebuilt integrator, a resumed run, does not pilot
+        again)."""
         if not np.any(self._stretch.anchored):
             return  # no shell can be taut: the projection reaches every state
         th_i = 0.5 if theta_given is None else theta_given
+        key = (self.dt, theta_given)
+        memo = _PILOTS.setdefault(self.model, {})
+        if key not in memo:  # a deterministic function of (model, dt, theta): run once
+            memo[key] = self._run_proposal_pilot(theta_given, th_i)
+        acc = dict(memo[key])
+        self.proposal_pilot = acc
+        a_p, a_i = acc["projected"], acc["implicit"]
+        if a_i > a_p:
+            self.proposal = "implicit"
+            self._stretch = None
+            self.theta = float(th_i)
+            self.state_noise = self.theta > 0.5
+
+    def _run_proposal_pilot(self, theta_given: float | None, th_i: float) -> dict:
+        """The acceptances of the two proposals in the pilot of :meth:`_choose_proposal`."""
+        from ..start import equilibrium_start
+
         n, m = PROPOSAL_PILOT_STEPS, PROPOSAL_PILOT_MEMBERS
         seq = np.random.SeedSequence(PROPOSAL_PILOT_SEED)
         rng = np.random.Generator(np.random.PCG64(seq))
@@ -467,18 +488,13 @@ class Metropolis(Integrator):
         with np.errstate(all="ignore"):
             q = burn.advance(State(q=q, t=0.0, step=0, rng=rng), n).q
             acc = {}
+            child = seq.spawn(1)[0]
             for prop, th in (("projected", theta_given), ("implicit", th_i)):
                 integ = Metropolis(self.model, self.dt, theta=th, proposal=prop)
-                r = np.random.Generator(np.random.PCG64(seq.spawn(1)[0]))
+                r = np.random.Generator(np.random.PCG64(child))
                 st = integ.advance(State(q=q.copy(), t=0.0, step=0, rng=r), n)
                 acc[prop] = float(st.accepted.mean() / n)
-        self.proposal_pilot = acc
-        a_p, a_i = acc["projected"], acc["implicit"]
-        if a_i > a_p:
-            self.proposal = "implicit"
-            self._stretch = None
-            self.theta = float(th_i)
-            self.state_noise = self.theta > 0.5
+        return acc
 
     def _shell_pilot(self) -> float:
         r"""``(sum_j rho_j^2)^(1/2)``, ``rho_j = |<c_j(q + d) - c_j(q) - Gs_j d>| / sigma_j``: how
