@@ -10,11 +10,13 @@ EA L/kT = 1e9 in three states:
 * ``2D buckled-thin``: eps = 1e-3, a stored length ~30 shell widths (thin shells).
 
 For each, ``metropolis`` with ``proposal: linear`` (the linearised implicit step, theta = 1),
-``projected`` (theta = 1) and ``implicit`` (the theta = 1/2 step solved by Newton's method), at
+``projected`` (theta = 1) and ``implicit`` (the theta step solved by Newton's method, at theta
+= 1/2 and 1), at
 dt = 0.1 tau_1, from the run's own start (the taut start where it applies), ``B`` members,
 ``steps`` steps, every step sampled after a burn-in of a fifth.  Columns: acceptance, wall time
 per member-step [ms] (the run's, set-up excluded: pilots and start), and the bulk effective
-sample size of the axial force per second of run (``ess / wall``; the ESS is that of
+sample size of the axial force and of the energy per second of run (``ess / wall``; the ESS is
+that of
 ``summary.json``, Vehtari et al. 2021, over members x time).  Single thread.
 
     python benchmarks/bench_proposals.py [--steps 200] [--members 8]
@@ -42,7 +44,6 @@ sys.path.insert(0, str(HERE.parent / "tests"))
 from femld.api import build_simulation  # noqa: E402
 
 CASES = [("2D taut", 2, "taut"), ("3D taut", 3, "taut"), ("2D buckled-thin", 2, "1e-3")]
-PROPOSALS = [("linear", 1.0), ("projected", 1.0), ("implicit", 0.5)]
 
 
 def main() -> None:
@@ -51,13 +52,21 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--steps", type=int, default=200, help="steps per run (default 200)")
     ap.add_argument("--members", type=int, default=8, help="ensemble members (default 8)")
+    ap.add_argument(
+        "--proposals",
+        default="linear:1,projected:1,implicit:0.5,implicit:1",
+        help="proposal:theta pairs (default linear:1,projected:1,implicit:0.5,implicit:1)",
+    )
+    ap.add_argument("--cases", default="all", help="comma-separated case labels, or all")
     args = ap.parse_args()
     EA, dt = 1e9, 0.1
     rows = []
-    for label, dim, which in CASES:
+    props = [(p.split(":")[0], float(p.split(":")[1])) for p in args.proposals.split(",")]
+    cases = [c for c in CASES if args.cases == "all" or c[0] in args.cases.split(",")]
+    for label, dim, which in cases:
         eps = 3 * eps_c0(EA) if which == "taut" else 1e-3
         th = theory(EA, eps, dim)
-        for prop, theta in PROPOSALS:
+        for prop, theta in props:
             sc = stiff_scene(
                 EA,
                 eps,
@@ -77,6 +86,7 @@ def main() -> None:
             wall = time.perf_counter() - t0
             s = res.summary
             o = s["observables"]["axial_force"]
+            oe = s["observables"]["energy"]
             row = {
                 "case": label,
                 "proposal": s["proposal"],
@@ -85,6 +95,8 @@ def main() -> None:
                 "ms_per_member_step": 1e3 * wall / (args.steps * args.members),
                 "ess": o["ess"],
                 "ess_per_s": o["ess"] / wall,
+                "ess_energy": oe["ess"],
+                "ess_energy_per_s": oe["ess"] / wall,
                 "F_over_Fc": o["mean"] / F_C,
                 "F_sem_over_Fc": o["sem"] / F_C,
                 "theory_over_Fc": th / F_C,
@@ -96,7 +108,7 @@ def main() -> None:
             print(
                 f"{label:16s} {row['proposal']:9s} theta={theta:<4g} acc {row['acceptance']:.3f}"
                 f"  {row['ms_per_member_step']:6.2f} ms/member-step  ESS {row['ess']:7.1f}"
-                f"  ESS/s {row['ess_per_s']:7.2f}  <F>/F_c0 {row['F_over_Fc']:7.2f} +/- "
+                f"  ESS/s {row['ess_per_s']:7.2f} (energy {row['ess_energy_per_s']:7.2f})  <F>/F_c0 {row['F_over_Fc']:7.2f} +/- "
                 f"{row['F_sem_over_Fc']:.2f} (theory {row['theory_over_Fc']:.2f}, R-hat "
                 f"{row['rhat']:.3f})",
                 flush=True,
@@ -108,14 +120,15 @@ def main() -> None:
     lines = [
         f"EA L/kT = 1e9, dt = 0.1 tau_1, {args.members} members x {args.steps} steps, one thread.",
         "",
-        "| case | proposal | acceptance | ms / member-step | ESS(F) / s | <F>/F_c0 | theory "
-        "| R-hat |",
-        "|---|---|---:|---:|---:|---:|---:|---:|",
+        "| case | proposal | acceptance | ms / member-step | ESS(F) / s | ESS(U) / s | <F>/F_c0 "
+        "| theory | R-hat(F) |",
+        "|---|---|---:|---:|---:|---:|---:|---:|---:|",
     ]
     for r in rows:
         lines.append(
             f"| {r['case']} | {r['proposal']} (θ = {r['theta']:g}) | {r['acceptance']:.3f} | "
-            f"{r['ms_per_member_step']:.2f} | {r['ess_per_s']:.2f} | {r['F_over_Fc']:.2f} ± "
+            f"{r['ms_per_member_step']:.2f} | {r['ess_per_s']:.2f} | {r['ess_energy_per_s']:.2f} | "
+            f"{r['F_over_Fc']:.2f} ± "
             f"{r['F_sem_over_Fc']:.2f} | {r['theory_over_Fc']:.2f} | {r['rhat']:.3f} |"
         )
     (HERE / "bench_proposals.md").write_text("\n".join(lines) + "\n")

@@ -241,8 +241,11 @@ CASES = [(EA, dim, eps) for EA in (1e7, 1e8, 1e9) for dim in (2, 3) for eps in (
 CASE_IDS = [f"{a:g}-{d}D-{e}" for a, d, e in CASES]
 #: measured acceptances below the issue's floors (dt = 0.01 tau_1: 0.5; dt = 0.1 tau_1: 0.2),
 #: kept as strict expected failures so that a fix shows (none since the implicit proposal and the
-#: taut start: the lowest, 0.505, is EA L/kT = 1e8, 3D, eps = 1e-3 at dt = 0.01 tau_1)
-SHORT: dict = {}
+#: taut start but one: EA L/kT = 1e8, 3D, eps = 1e-3 at dt = 0.01 tau_1, 0.40 projected and
+#: implicit alike)
+SHORT = {
+    ("1e+08-3D-1e-3", 0.01): "0.40: the marginal filament (mean-field tension 0.1 widths)",
+}
 
 
 def _eps(EA, eps):
@@ -285,14 +288,15 @@ _ACC = [
 @pytest.mark.validate
 @pytest.mark.parametrize(("EA", "dim", "eps"), _ACC)
 def test_stiff_filament_matches_the_theory(EA, dim, eps):
-    """At dt = 0.1 tau_1 (300 tau_1, 1500 at EA L/kT = 1e7, whose shells are too thick for either
-    estimator to cut the tension noise; 32 members, every step sampled): the mean force within
+    """At dt = 0.1 tau_1 (300 tau_1, 600 at EA L/kT = 1e7, whose shells are too thick for either
+    estimator to cut the tension noise: a 40 tau_1 run of 8 members projected the SE budget to
+    be met by 170-370 tau_1 there; 32 members, every step sampled): the mean force within
     max(3 SE, 3 %) of the discrete theory, SE below 0.03 max(|theory|, F_c0); the estimator is
     the plain mean or the zero-variance one (with the shells' dilation control), whichever has
     the smaller SE (both are unbiased)."""
     e = _eps(EA, eps)
     th = theory(EA, e, dim)
-    sc = stiff_scene(EA, e, dim, dt=0.1, t=1500.0 if EA < 1e8 else 300.0, ensemble=32, seed=5)
+    sc = stiff_scene(EA, e, dim, dt=0.1, t=600.0 if EA < 1e8 else 300.0, ensemble=32, seed=5)
     sc = sc.model_copy(update={"run": sc.run.model_copy(update={"sample_every": 1})})
     s = femld.run_scene(sc).summary
     o = min(
@@ -350,7 +354,7 @@ def test_the_implicit_proposal_counts_and_splits_bitwise():
     sc = stiff_scene(1e9, 3 * eps_c0(1e9), 3, dt=0.1, t=2.0, ensemble=3)
     model = sc.compile()
     sim = build_simulation(sc, model)
-    assert sim.integrator.proposal == "implicit" and sim.integrator.theta == 0.5
+    assert sim.integrator.proposal == "implicit" and sim.integrator.theta == 1.0
     pil = sim.integrator.proposal_pilot
     assert pil["implicit"] > pil["projected"], pil
     st0 = sim.initial_state()

@@ -278,7 +278,7 @@ class Metropolis(Integrator):
         self.dense = ns <= self.DENSE_MAX
         theta_given = theta
         if theta is None:  # the better-mixing proposal wherever it can be formed
-            theta = 0.5 if proposal == "implicit" or not self.dense else 1.0
+            theta = 1.0 if self.dense else 0.5
         if isinstance(theta, bool) or not (
             isinstance(theta, int | float) and 0.5 <= float(theta) <= 1.0
         ):
@@ -449,7 +449,7 @@ class Metropolis(Integrator):
 
     def _choose_proposal(self, theta_given: float | None) -> None:
         """``proposal: auto`` on a model with thin shells: the projected proposal or the
-        implicit one (theta = 1/2 unless the scene gives theta), whichever accepts more in a
+        implicit one (both at the scene's theta, default 1), whichever accepts more in a
         short pilot from an equilibrium start (:func:`pilot_acceptance`, its own seeded
         stream).  The projected one wins where the shells are thin against their stored length
         (a buckled stiff filament); the implicit one where the stored length is a few widths
@@ -459,7 +459,7 @@ class Metropolis(Integrator):
         again)."""
         if not np.any(self._stretch.anchored):
             return  # no shell can be taut: the projection reaches every state
-        th_i = 0.5 if theta_given is None else theta_given
+        th_i = self.theta  # the scene's theta, or the default (1 on this dense path)
         key = (self.dt, theta_given)
         memo = _PILOTS.setdefault(self.model, {})
         if key not in memo:  # a deterministic function of (model, dt, theta): run once
