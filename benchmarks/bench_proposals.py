@@ -108,7 +108,8 @@ def main() -> None:
             print(
                 f"{label:16s} {row['proposal']:9s} theta={theta:<4g} acc {row['acceptance']:.3f}"
                 f"  {row['ms_per_member_step']:6.2f} ms/member-step  ESS {row['ess']:7.1f}"
-                f"  ESS/s {row['ess_per_s']:7.2f} (energy {row['ess_energy_per_s']:7.2f})  <F>/F_c0 {row['F_over_Fc']:7.2f} +/- "
+                f"  ESS/s {row['ess_per_s']:7.2f} (energy {row['ess_energy_per_s']:7.2f})"
+                f"  <F>/F_c0 {row['F_over_Fc']:7.2f} +/- "
                 f"{row['F_sem_over_Fc']:.2f} (theory {row['theory_over_Fc']:.2f}, R-hat "
                 f"{row['rhat']:.3f})",
                 flush=True,

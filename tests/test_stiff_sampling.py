@@ -375,7 +375,9 @@ def test_the_implicit_proposal_counts_and_splits_bitwise():
     assert s["proposal"] == "implicit" and s["proposal_pilot"] == pil
     for key in ("newton_failed", "newton_irreversible", "newton_failed_fraction"):
         assert key in s
-    assert s["acceptance"] >= 0.5, s["acceptance"]
+    assert s["acceptance"] >= 0.2, (
+        f"acceptance {s['acceptance']:.3f}: the floor at 0.1 tau_1 is 0.2"
+    )
 
 
 def test_the_implicit_proposal_is_the_same_on_the_sparse_path(monkeypatch):

@@ -91,12 +91,17 @@ returns to ``s`` (Zappa, Holmes-Cerfon & Goodman 2018); a solve that does not co
 rejection, counted in ``summary["newton_failed"]`` (``["newton_irreversible"]`` for the
 check).  The stiff stretching direction is solved at the end point, where the linearised step
 takes it from the start: a taut filament (every shell anchored, a stored length of a few widths,
-where the projection has no root to put a step onto) accepts 0.72-0.83 of these moves at
-``theta = 1/2`` (the default of this proposal) against 0.26-0.48 projected (EA L/kT = 1e8 and
-1e9, 2D and 3D, dt = 0.01 and 0.1 tau_1).  On a linear model it is the linear proposal (one
-Newton iteration).  Cost: a Newton iteration is one point (fast equilibrium, tangent, factor),
-3-4 per solve, and the reverse solve for the moves that would be accepted: 1.5-3x the projected
-step on the stiff filament.  ``auto`` runs a pilot (:data:`PROPOSAL_PILOT_MEMBERS` members,
+where the projection has no root to put a step onto) accepts 0.52-0.88 of these moves against
+0.26-0.65 projected (EA L/kT = 1e7 to 1e9, 2D and 3D, dt = 0.01 and 0.1 tau_1, from the taut
+start of :mod:`femld.start`).  Its theta is the scene's (default 1, as for the linear
+proposal).  At theta = 1/2 it accepts more (0.83-0.88) but maps a stiff mode close to its
+mirror image, which leaves even observables (the tension, the energy) where they were: on the
+taut 1e9 filaments 8 chains of 200 steps gave an ESS of 11 and R-hat 2 at theta = 1/2, 79-101
+and 1.06-1.09 at theta = 1 (``benchmarks/bench_proposals.py``).  On a linear model it is the
+linear proposal (one Newton iteration).  Cost: a Newton iteration is one point (fast
+equilibrium, tangent, factor), 3-4 per solve, and the reverse solve for the moves that would be
+accepted: 2.5-4x the projected step on the stiff filament, 2.8x the linear one on the paper
+network.  ``auto`` runs a pilot (:data:`PROPOSAL_PILOT_MEMBERS` members,
 :data:`PROPOSAL_PILOT_STEPS` steps of each proposal from the same burnt-in states, its own
 seeded stream) on models whose shells can be taut (anchored), before any sampling, and keeps
 the proposal that accepts more (``summary["proposal_pilot"]``).
