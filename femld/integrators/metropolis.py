@@ -1056,8 +1056,8 @@ class Metropolis(Integrator):
         Newton's method on ``R(s') = C (s' - s) + dt (theta g(s') + (1 - theta) g(s)) - xi``
         with the Jacobian ``A(s') = C + theta dt H(s')``, from the linearised step ``ds``
         (``da`` its fast response), the drag-free DOFs re-equilibrated at every iterate.
-        Converged where ``|R|`` in the norm of the noise, ``(R^T N^-1 R / 2 kT)^(1/2)``, is below
-        :data:`IMPLICIT_TOL`, within :data:`IMPLICIT_MAX_ITER` iterations.  Every iterate
+        Converged where ``|R|`` in widths of the noise ``xi``, ``(R^T (2 kT N)^-1 R / dt)^(1/2)``,
+        is below :data:`IMPLICIT_TOL`, within :data:`IMPLICIT_MAX_ITER` iterations.  Every iterate
         evaluates the whole batch (a converged member at its converged state, which repeats its
         point bit for bit), so a member's result does not depend on the others.  Returns the
         point at the solutions and which members converged."""
