@@ -240,11 +240,14 @@ def test_the_stiff_filament_matches_the_exact_discrete_theory():
 CASES = [(EA, dim, eps) for EA in (1e7, 1e8, 1e9) for dim in (2, 3) for eps in ("1e-3", "3eps_c0")]
 CASE_IDS = [f"{a:g}-{d}D-{e}" for a, d, e in CASES]
 #: measured acceptances below the issue's floors (dt = 0.01 tau_1: 0.5; dt = 0.1 tau_1: 0.2),
-#: kept as strict expected failures so that a fix shows (none since the implicit proposal and the
-#: taut start but one: EA L/kT = 1e8, 3D, eps = 1e-3 at dt = 0.01 tau_1, 0.40 projected and
-#: implicit alike)
+#: kept as strict expected failures so that a fix shows.  ``auto`` keeps the projected proposal
+#: on these (the implicit one accepts 0.66-0.76 on the three taut ones, but at about three
+#: times the cost per step, which ``auto`` counts: see the README's stiff-sampling section)
 SHORT = {
     ("1e+08-3D-1e-3", 0.01): "0.40: the marginal filament (mean-field tension 0.1 widths)",
+    ("1e+08-3D-3eps_c0", 0.01): "0.42: taut; the implicit proposal accepts 0.76 at 3x the cost",
+    ("1e+09-2D-3eps_c0", 0.01): "0.49: taut; the implicit proposal accepts 0.70 at 3x the cost",
+    ("1e+09-3D-3eps_c0", 0.01): "0.26: taut; the implicit proposal accepts 0.66 at 3x the cost",
 }
 
 
@@ -348,19 +351,27 @@ def test_a_checkpointed_run_resumes_bitwise():
 
 def test_the_implicit_proposal_counts_and_splits_bitwise():
     """The taut filament (3D, EA L/kT = 1e9, eps = 3 eps_c0, where the projection has no root
-    for most steps): ``auto`` picks the implicit proposal by its pilot, the summary gives the
-    pilot and the Newton counts, and a run split anywhere repeats the uninterrupted one bit for
+    for most steps): ``auto`` runs its pilot and takes the implicit proposal only where it
+    accepts more than IMPLICIT_COST_RATIO times the projected one (here it does not, from the
+    taut start); the implicit proposal, asked for, gives the Newton counts in the summary,
+    meets the floor at 0.1 tau_1, and a run split anywhere repeats the uninterrupted one bit for
     bit (the reverse solves included)."""
+    from femld.integrators.metropolis import IMPLICIT_COST_RATIO
+
     sc = stiff_scene(1e9, 3 * eps_c0(1e9), 3, dt=0.1, t=2.0, ensemble=3)
     model = sc.compile()
+    auto = build_simulation(sc, model).integrator
+    pil = auto.proposal_pilot
+    assert set(pil) == {"projected", "implicit"} and pil["implicit"] > pil["projected"], pil
+    want = "implicit" if pil["implicit"] > IMPLICIT_COST_RATIO * pil["projected"] else "projected"
+    assert auto.proposal == want, (auto.proposal, pil)
+    sc = stiff_scene(1e9, 3 * eps_c0(1e9), 3, dt=0.1, t=2.0, ensemble=3, proposal="implicit")
     sim = build_simulation(sc, model)
     assert sim.integrator.proposal == "implicit" and sim.integrator.theta == 1.0
-    pil = sim.integrator.proposal_pilot
-    assert pil["implicit"] > pil["projected"], pil
     st0 = sim.initial_state()
     dt = sc.integrator.dt
 
-    def fresh():  # the pilot's choice without running the pilot again
+    def fresh():
         return Metropolis(model, dt, proposal="implicit")
 
     whole = fresh().advance(copy_state(st0), 12)
@@ -372,7 +383,7 @@ def test_the_implicit_proposal_counts_and_splits_bitwise():
         for key in (Metropolis.FAILED_KEY, Metropolis.IRREVERSIBLE_KEY):
             assert again.extra[key].tobytes() == whole.extra[key].tobytes()
     s = sim.run().summary
-    assert s["proposal"] == "implicit" and s["proposal_pilot"] == pil
+    assert s["proposal"] == "implicit" and "proposal_pilot" not in s
     for key in ("newton_failed", "newton_irreversible", "newton_failed_fraction"):
         assert key in s
     assert s["acceptance"] >= 0.2, (

@@ -71,9 +71,9 @@ network at gamma = 1e-3 (17.9 against 6.1 ms per member-step, ``benchmarks/accur
 part D), far more at large strain, where the drag-free DOFs' equilibration inside the
 projection dominates.
 
-Implicit proposal (``proposal: implicit``, or ``auto`` where its pilot accepts more than the
-projected one).  The theta step itself, solved to convergence by Newton's method instead of
-linearised:
+Implicit proposal (``proposal: implicit``, or ``auto`` where its pilot accepts several times
+more than the projected one).  The theta step itself, solved to convergence by Newton's
+method instead of linearised:
 
 .. math:: w(s') \equiv C_{ss}(s' - s) + \Delta t\,\big(\theta\, g(s') + (1 - \theta)\, g(s)\big)
           = \sqrt{\Delta t}\,\xi, \qquad \xi \sim N\big(0,\ 2kT\,N(s)\big),
@@ -103,8 +103,11 @@ equilibrium, tangent, factor), 3-4 per solve, and the reverse solve for the move
 accepted: 2.5-4x the projected step on the stiff filament, 2.8x the linear one on the paper
 network.  ``auto`` runs a pilot (:data:`PROPOSAL_PILOT_MEMBERS` members,
 :data:`PROPOSAL_PILOT_STEPS` steps of each proposal from the same burnt-in states, its own
-seeded stream) on models whose shells can be taut (anchored), before any sampling, and keeps
-the proposal that accepts more (``summary["proposal_pilot"]``).
+seeded stream) on models whose shells can be taut (anchored), before any sampling, and takes
+the implicit proposal where it accepts more than :data:`IMPLICIT_COST_RATIO` times the
+projected one's (its cost per step), the projected one elsewhere (``summary["proposal_pilot"]``):
+per second, with the taut start, the linearised step of the projected proposal gave as many
+effective samples of a taut filament's force as the implicit one.
 
 Dynamics: the accepted chain is a discretisation of the overdamped Langevin dynamics whose
 time-step error is that of the proposal (weak order 1, order 2 for linear models at
@@ -154,6 +157,11 @@ SHELL_PILOT_SEED = 20_261_222
 #: the projection solves the shells to this fraction of their thermal widths
 PROJECTION_TOL = 1e-9
 PROJECTION_MAX_ITER = 20
+#: ``auto`` takes the implicit proposal where its pilot acceptance exceeds the projected one's
+#: this many times: its cost per member-step on the stiff filament (2.8x in 2D, 3.4x in 3D,
+#: ``benchmarks/bench_proposals.py``), so that the choice is the one with more accepted moves
+#: per second
+IMPLICIT_COST_RATIO = 3.0
 #: members and steps of the pilot that chooses between the projected and the implicit proposal
 PROPOSAL_PILOT_MEMBERS = 8
 PROPOSAL_PILOT_STEPS = 16
@@ -455,10 +463,11 @@ class Metropolis(Integrator):
     def _choose_proposal(self, theta_given: float | None) -> None:
         """``proposal: auto`` on a model with thin shells: the projected proposal or the
         implicit one (both at the scene's theta, default 1), whichever accepts more in a
-        short pilot from an equilibrium start (:func:`pilot_acceptance`, its own seeded
-        stream).  The projected one wins where the shells are thin against their stored length
-        (a buckled stiff filament); the implicit one where the stored length is a few widths
-        (a taut filament, whose states the projection cannot put back onto the shells).  The
+        short pilot from an equilibrium start (its own seeded stream), counted per unit of cost:
+        the implicit one only where it accepts :data:`IMPLICIT_COST_RATIO` times more.  The
+        projected one wins where the shells are thin against their stored length (a buckled
+        stiff filament), and on taut filaments started at their tension, whose linearised
+        step accepts a third to two thirds of the implicit one's at a third of its cost.  The
         choice is made once, before any sampling, so the chain is exact either way (and kept
         per model, ``dt`` and ``theta``: a rebuilt integrator, a resumed run, does not pilot
         again)."""
@@ -472,7 +481,9 @@ class Metropolis(Integrator):
         acc = dict(memo[key])
         self.proposal_pilot = acc
         a_p, a_i = acc["projected"], acc["implicit"]
-        if a_i > a_p:
+        # per second, not per step: an implicit step costs about IMPLICIT_COST_RATIO projected
+        # ones, and the effective samples follow the acceptance (benchmarks/bench_proposals.py)
+        if a_i > IMPLICIT_COST_RATIO * a_p:
             self.proposal = "implicit"
             self._stretch = None
             self.theta = float(th_i)
