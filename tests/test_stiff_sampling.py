@@ -291,15 +291,15 @@ _ACC = [
 @pytest.mark.validate
 @pytest.mark.parametrize(("EA", "dim", "eps"), _ACC)
 def test_stiff_filament_matches_the_theory(EA, dim, eps):
-    """At dt = 0.1 tau_1 (300 tau_1, 600 at EA L/kT = 1e7, whose shells are too thick for either
-    estimator to cut the tension noise: a 40 tau_1 run of 8 members projected the SE budget to
-    be met by 170-370 tau_1 there; 32 members, every step sampled): the mean force within
+    """At dt = 0.1 tau_1 (300 tau_1, 1500 at EA L/kT = 1e7, whose shells are too thick for either
+    estimator to cut the tension noise: 600 tau_1 gave an SE of 0.043 F_c0 at 3D, eps = 1e-3;
+    32 members, every step sampled): the mean force within
     max(3 SE, 3 %) of the discrete theory, SE below 0.03 max(|theory|, F_c0); the estimator is
     the plain mean or the zero-variance one (with the shells' dilation control), whichever has
     the smaller SE (both are unbiased)."""
     e = _eps(EA, eps)
     th = theory(EA, e, dim)
-    sc = stiff_scene(EA, e, dim, dt=0.1, t=600.0 if EA < 1e8 else 300.0, ensemble=32, seed=5)
+    sc = stiff_scene(EA, e, dim, dt=0.1, t=1500.0 if EA < 1e8 else 300.0, ensemble=32, seed=5)
     sc = sc.model_copy(update={"run": sc.run.model_copy(update={"sample_every": 1})})
     s = femld.run_scene(sc).summary
     o = min(
