@@ -235,7 +235,7 @@ class PatternSolver:
         import pypardiso
 
         A.sort_indices()
-        same = self._pattern is not None and self._same_pattern(A)
+        same = self._same_pattern(A)
         if self._solver is None:
             self._solver = pypardiso.PyPardisoSolver(mtype=11)  # real, structurally symmetric
         s = self._solver

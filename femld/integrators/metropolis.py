@@ -289,7 +289,6 @@ class Metropolis(Integrator):
         self.fast, self.slow = fast, slow
         ns = len(slow)
         self.dense = ns <= self.DENSE_MAX
-        theta_given = theta
         if theta is None:  # the better-mixing proposal wherever it can be formed
             theta = 1.0 if self.dense else 0.5
         if isinstance(theta, bool) or not (
@@ -372,7 +371,7 @@ class Metropolis(Integrator):
         elif self.nonlinear and proposal != "linear":
             self._setup_projection(proposal)
             if proposal == "auto" and self.proposal == "projected":
-                self._choose_proposal(theta_given)
+                self._choose_proposal()
 
     # -- description -------------------------------------------------------------------------------
     def stability_limit(self) -> None:
@@ -460,7 +459,7 @@ class Metropolis(Integrator):
             return
         self.proposal = "projected"
 
-    def _choose_proposal(self, theta_given: float | None) -> None:
+    def _choose_proposal(self) -> None:
         """``proposal: auto`` on a model with thin shells: the projected proposal or the
         implicit one (both at the scene's theta, default 1), whichever accepts more in a
         short pilot from an equilibrium start (its own seeded stream), counted per unit of cost:
@@ -473,24 +472,21 @@ class Metropolis(Integrator):
         again)."""
         if not np.any(self._stretch.anchored):
             return  # no shell can be taut: the projection reaches every state
-        th_i = self.theta  # the scene's theta, or the default (1 on this dense path)
-        key = (self.dt, theta_given)
+        key = (self.dt, self.theta)  # theta: the scene's, or the default (1 on this dense path)
         memo = _PILOTS.setdefault(self.model, {})
         if key not in memo:  # a deterministic function of (model, dt, theta): run once
-            memo[key] = self._run_proposal_pilot(theta_given, th_i)
+            memo[key] = self._run_proposal_pilot()
         acc = dict(memo[key])
         self.proposal_pilot = acc
-        a_p, a_i = acc["projected"], acc["implicit"]
         # per second, not per step: an implicit step costs about IMPLICIT_COST_RATIO projected
         # ones, and the effective samples follow the acceptance (benchmarks/bench_proposals.py)
-        if a_i > IMPLICIT_COST_RATIO * a_p:
+        if acc["implicit"] > IMPLICIT_COST_RATIO * acc["projected"]:
             self.proposal = "implicit"
             self._stretch = None
-            self.theta = float(th_i)
-            self.state_noise = self.theta > 0.5
 
-    def _run_proposal_pilot(self, theta_given: float | None, th_i: float) -> dict:
-        """The acceptances of the two proposals in the pilot of :meth:`_choose_proposal`."""
+    def _run_proposal_pilot(self) -> dict:
+        """The acceptances of the two proposals in the pilot of :meth:`_choose_proposal`, both
+        at this integrator's theta."""
         from ..start import equilibrium_start
 
         n, m = PROPOSAL_PILOT_STEPS, PROPOSAL_PILOT_MEMBERS
@@ -500,13 +496,13 @@ class Metropolis(Integrator):
         # is a few widths, not the Laplace draw's): a burn-in first, with the implicit proposal,
         # then both proposals from the same states with the same stream
         q = equilibrium_start(self.model, m, rng)
-        burn = Metropolis(self.model, self.dt, theta=th_i, proposal="implicit")
+        burn = Metropolis(self.model, self.dt, theta=self.theta, proposal="implicit")
         with np.errstate(all="ignore"):
             q = burn.advance(State(q=q, t=0.0, step=0, rng=rng), n).q
             acc = {}
             child = seq.spawn(1)[0]
-            for prop, th in (("projected", theta_given), ("implicit", th_i)):
-                integ = Metropolis(self.model, self.dt, theta=th, proposal=prop)
+            for prop in ("projected", "implicit"):
+                integ = Metropolis(self.model, self.dt, theta=self.theta, proposal=prop)
                 r = np.random.Generator(np.random.PCG64(child))
                 st = integ.advance(State(q=q.copy(), t=0.0, step=0, rng=r), n)
                 acc[prop] = float(st.accepted.mean() / n)
@@ -1039,12 +1035,20 @@ class Metropolis(Integrator):
     def _returns(self, new: _Point, d_rev: np.ndarray, cur: _Point, which: np.ndarray):
         """Whether the projection of the reverse step ``d_rev`` from ``new`` lands on ``cur``
         (checked for the members ``which``; True elsewhere)."""
+        return self._lands_on(new, cur, which, lambda sub, todo: self._project(sub, d_rev[todo]))
+
+    def _lands_on(self, new: _Point, cur: _Point, which: np.ndarray, solve_back):
+        """The reversibility check of a proposal defined by a solver: ``solve_back(sub, todo)``
+        runs that solver from ``new`` (its members ``todo``, the point ``sub``) with the
+        reverse move's input and returns the states it reaches and whether it converged; a
+        member returns where it converged to within :data:`REVERSE_TOL` of the move's size from
+        ``cur`` (checked for the members ``which``; True elsewhere)."""
         out = np.ones(len(which), bool)
         todo = np.flatnonzero(which)
         if todo.size == 0:
             return out
         sub = _Point(**{k: _rows(v, todo) for k, v in vars(new).items()})
-        q_back, conv = self._project(sub, d_rev[todo])
+        q_back, conv = solve_back(sub, todo)
         S = self.slow
         dist = np.abs(q_back[:, S] - cur.q[todo][:, S]).max(axis=1)
         size = np.abs(new.q[todo][:, S] - cur.q[todo][:, S]).max(axis=1)
@@ -1130,19 +1134,14 @@ class Metropolis(Integrator):
     def _implicit_returns(self, new: _Point, w_r: np.ndarray, cur: _Point, which: np.ndarray):
         """Whether the implicit step from ``new`` with the reverse noise ``w_r`` is solved to
         ``cur`` (checked for the members ``which``; True elsewhere)."""
-        out = np.ones(len(which), bool)
-        todo = np.flatnonzero(which)
-        if todo.size == 0:
-            return out
-        sub = _Point(**{k: _rows(v, todo) for k, v in vars(new).items()})
-        xi = w_r[todo]
-        ds, da = self._solve(sub, xi - self.dt * sub.g)
-        back, conv = self._implicit_solve(sub, xi, ds, da)
-        S = self.slow
-        dist = np.abs(back.q[:, S] - cur.q[todo][:, S]).max(axis=1)
-        size = np.abs(new.q[todo][:, S] - cur.q[todo][:, S]).max(axis=1)
-        out[todo] = conv & (dist <= REVERSE_TOL * size)
-        return out
+
+        def solve_back(sub, todo):
+            xi = w_r[todo]
+            ds, da = self._solve(sub, xi - self.dt * sub.g)
+            back, conv = self._implicit_solve(sub, xi, ds, da)
+            return back.q, conv
+
+        return self._lands_on(new, cur, which, solve_back)
 
     def summary_items(self, state: State) -> dict:
         """What the run summary reports of the sampler: the proposal, the shell pilot's ratio
@@ -1177,13 +1176,7 @@ def _rows(a, idx):
 
 
 def pilot_acceptance(
-    model,
-    dt: float,
-    theta: float | None = None,
-    ensemble: int = 4,
-    steps: int = 20,
-    seed=12345,
-    proposal: str = "auto",
+    model, dt: float, theta: float | None = None, ensemble: int = 4, steps: int = 20, seed=12345
 ) -> float:
     """Acceptance of ``ensemble`` chains of ``steps`` proposals at ``dt`` from an equilibrium
     start (:func:`femld.start.equilibrium_start`): what a run at that ``dt`` will accept, for a
@@ -1192,9 +1185,7 @@ def pilot_acceptance(
 
     rng = np.random.Generator(np.random.PCG64(np.random.SeedSequence(seed)))
     q0 = equilibrium_start(model, ensemble, rng)
-    integ = Metropolis(model, dt, theta=theta, proposal=proposal)
-    with np.errstate(all="ignore"):
-        st = integ.advance(State(q=q0, t=0.0, step=0, rng=rng), steps)
+    st = Metropolis(model, dt, theta=theta).advance(State(q=q0, t=0.0, step=0, rng=rng), steps)
     return float(st.accepted.mean() / st.step)
 
 
